@@ -1,0 +1,88 @@
+"""History windows over episodes, as index arithmetic on one contiguous array (SPEC §2).
+
+No window is ever materialised: the dataset holds each subset's episodes concatenated into
+one (N, 19) float tensor [states | controls | wind] and a table of valid window ends. A
+batch is a single gather ``base[start + arange(H + K)]``; single items are slices (views).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset
+
+from ustar.data.episodes import Episode
+from ustar.types import CONTROL_DIM, STATE_DIM, WIND_DIM, Window
+
+CHANNELS = STATE_DIM + CONTROL_DIM + WIND_DIM
+
+
+def stack_episodes(episodes: Sequence[Episode]) -> tuple[Tensor, Tensor]:
+    """Concatenate episodes into one (N, 19) float32 tensor and their start offsets (E+1,)."""
+    arrays = [np.concatenate([e.states, e.controls, e.wind], axis=1) for e in episodes]
+    offsets = np.cumsum([0] + [len(a) for a in arrays])
+    base = torch.from_numpy(np.concatenate(arrays).astype(np.float32))
+    return base, torch.from_numpy(offsets)
+
+
+class WindowDataset(Dataset):
+    """Every (history H, horizon K) window of a list of episodes; no window crosses episodes.
+
+    Item ``i`` is the window whose current sample is ``k``: states, controls and wind at
+    k-H+1..k (controls and wind continue to k+K-1 for rollouts) and targets k+1..k+K.
+
+    Args:
+        episodes: the episodes (one subset).
+        history: H.
+        horizon: K, the number of future targets served.
+        stride: keep every `stride`-th window (1 = all).
+    """
+
+    def __init__(self, episodes: Sequence[Episode], history: int, horizon: int,
+                 stride: int = 1) -> None:
+        if not episodes:
+            raise ValueError("WindowDataset needs at least one episode")
+        shortest = min(e.length for e in episodes)
+        if shortest < history + horizon:
+            raise ValueError(f"episodes of {shortest} samples are too short for history "
+                             f"{history} + horizon {horizon}; shorten data.horizon or use "
+                             "longer episodes")
+        self.history, self.horizon = history, horizon
+        self.episode_ids = [e.id for e in episodes]
+        self.base, offsets = stack_episodes(episodes)
+        # window start s: rows s .. s+H+K-1 all lie inside one episode
+        starts = [torch.arange(int(a), int(b) - history - horizon + 1, stride)
+                  for a, b in itertools.pairwise(offsets.tolist())]
+        self.starts = torch.cat(starts)
+        self.episode_of = torch.cat([torch.full((len(s),), i) for i, s in enumerate(starts)])
+        self._steps = torch.arange(history + horizon)
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def __getitem__(self, index: int) -> Window:
+        rows = self.base[int(self.starts[index]): int(self.starts[index]) + len(self._steps)]
+        return self._split(rows.unsqueeze(0))
+
+    def __getitems__(self, indices: list[int]) -> Window:
+        """Batched fetch (used by DataLoader): one gather for the whole batch."""
+        rows = self.base[self.starts[torch.as_tensor(indices)][:, None] + self._steps]
+        return self._split(rows)
+
+    def _split(self, rows: Tensor) -> Window:  # rows (B, H+K, 19)
+        H = self.history
+        return Window(
+            states=rows[:, :H, :STATE_DIM],
+            controls=rows[:, :-1, STATE_DIM:STATE_DIM + CONTROL_DIM],
+            wind=rows[:, :-1, STATE_DIM + CONTROL_DIM:],
+            future=rows[:, H:, :STATE_DIM],
+        )
+
+
+def identity_collate(batch: Window) -> Window:
+    """`__getitems__` already returns a batch."""
+    return batch

@@ -1,0 +1,154 @@
+"""Temporal encoders: a history (B, H, F) becomes one feature vector (B, E).
+
+All share the interface ``Encoder(in_features, ...)`` with an ``out_features`` attribute, so a
+variant switches encoder by config (``model/encoder=tcn``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class GRUEncoder(nn.Module):
+    """A GRU over the history; the last hidden state is the feature (the default encoder)."""
+
+    def __init__(self, in_features: int, hidden: int = 128, layers: int = 1,
+                 dropout: float = 0.0) -> None:
+        super().__init__()
+        self.gru = nn.GRU(in_features, hidden, num_layers=layers, batch_first=True,
+                          dropout=dropout if layers > 1 else 0.0)
+        self.out_features = hidden
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Shapes: x (B, H, F) -> (B, hidden)."""
+        _, h = self.gru(x)  # h (layers, B, hidden)
+        return h[-1]
+
+
+class TCNEncoder(nn.Module):
+    """Causal dilated 1-D convolutions (dilation doubling per block) with residual links.
+
+    With kernel k and n blocks the receptive field is 1 + 2 (k-1)(2^n - 1) samples; the
+    feature is the output at the current (last) sample.
+    """
+
+    def __init__(self, in_features: int, hidden: int = 64, blocks: int = 4,
+                 kernel_size: int = 3) -> None:
+        super().__init__()
+        self.inp = nn.Conv1d(in_features, hidden, 1)
+        self.blocks = nn.ModuleList()
+        for i in range(blocks):
+            d = 2**i
+            self.blocks.append(nn.ModuleList([
+                nn.Conv1d(hidden, hidden, kernel_size, dilation=d),
+                nn.Conv1d(hidden, hidden, kernel_size, dilation=d),
+            ]))
+        self.pads = [(kernel_size - 1) * 2**i for i in range(blocks)]
+        self.out_features = hidden
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Shapes: x (B, H, F) -> (B, hidden)."""
+        h = self.inp(x.transpose(1, 2))  # (B, hidden, H)
+        for (c1, c2), pad in zip(self.blocks, self.pads):
+            y = torch.relu(c1(nn.functional.pad(h, (pad, 0))))  # left pad: causal
+            y = c2(nn.functional.pad(y, (pad, 0)))
+            h = torch.relu(h + y)
+        return h[:, :, -1]
+
+
+class TransformerEncoder(nn.Module):
+    """A small causal-free Transformer over the history; the last token is the feature."""
+
+    def __init__(self, in_features: int, d_model: int = 64, heads: int = 4, layers: int = 2,
+                 dim_feedforward: int = 128, dropout: float = 0.0, max_len: int = 512) -> None:
+        super().__init__()
+        self.embed = nn.Linear(in_features, d_model)
+        pos = torch.arange(max_len)[:, None]
+        freq = torch.exp(torch.arange(0, d_model, 2) * (-math.log(10000.0) / d_model))
+        pe = torch.zeros(max_len, d_model)
+        pe[:, 0::2], pe[:, 1::2] = torch.sin(pos * freq), torch.cos(pos * freq)
+        self.register_buffer("positions", pe, persistent=False)
+        layer = nn.TransformerEncoderLayer(d_model, heads, dim_feedforward, dropout,
+                                           batch_first=True, norm_first=True)
+        self.body = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.out_features = d_model
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Shapes: x (B, H, F) -> (B, d_model)."""
+        H = x.shape[1]
+        h = self.embed(x) + self.positions[-H:]  # position counted back from the current sample
+        return self.body(h)[:, -1]
+
+
+class SpectralConv1d(nn.Module):
+    """Fourier layer: multiply the lowest `modes` frequencies by learned complex weights."""
+
+    def __init__(self, channels: int, modes: int) -> None:
+        super().__init__()
+        self.modes = modes
+        scale = 1.0 / channels
+        self.weight = nn.Parameter(scale * torch.randn(channels, channels, modes, 2))
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Shapes: x (B, C, T) -> (B, C, T)."""
+        xf = torch.fft.rfft(x, dim=-1)  # (B, C, T//2+1)
+        m = min(self.modes, xf.shape[-1])
+        w = torch.view_as_complex(self.weight[..., :m, :].contiguous())
+        out = torch.zeros_like(xf)
+        out[..., :m] = torch.einsum("bit,iot->bot", xf[..., :m], w)
+        return torch.fft.irfft(out, n=x.shape[-1], dim=-1)
+
+
+class FNOEncoder(nn.Module):
+    """1-D Fourier neural operator over the history's time axis (the operator encoder of E6-E8).
+
+    Why an FNO rather than DeepONet: the input here is a function of time sampled on a fixed
+    grid (the 1 s history), and the FNO maps that whole function to an output function on the
+    same grid with global, resolution-independent spectral mixing, while DeepONet's branch
+    net would flatten the history into a vector and lose its time structure. The layers map
+    the history function to a latent function of time; its value at the current sample
+    parameterises the next-state increment, and the future-state function over the horizon
+    is produced by applying that map recursively, which the 50- and 250-step rollout training
+    of E6-E8 supervises directly. The history is padded (reflection-free zero padding) to
+    reduce the periodic wrap-around of the FFT.
+    """
+
+    def __init__(self, in_features: int, width: int = 64, modes: int = 16, layers: int = 4,
+                 padding: int = 8) -> None:
+        super().__init__()
+        self.lift = nn.Linear(in_features + 1, width)  # + normalised time coordinate
+        self.spectral = nn.ModuleList(SpectralConv1d(width, modes) for _ in range(layers))
+        self.pointwise = nn.ModuleList(nn.Conv1d(width, width, 1) for _ in range(layers))
+        self.padding = padding
+        self.out_features = width
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Shapes: x (B, H, F) -> (B, width)."""
+        B, H, _ = x.shape
+        grid = torch.linspace(-1.0, 0.0, H, device=x.device, dtype=x.dtype)
+        h = self.lift(torch.cat([x, grid.expand(B, H)[..., None]], dim=-1)).transpose(1, 2)
+        h = nn.functional.pad(h, (0, self.padding))
+        for i, (spec, point) in enumerate(zip(self.spectral, self.pointwise)):
+            h = spec(h) + point(h)
+            if i < len(self.spectral) - 1:
+                h = nn.functional.gelu(h)
+        return h[:, :, H - 1]
+
+
+ENCODERS: dict[str, type[nn.Module]] = {
+    "gru": GRUEncoder,
+    "tcn": TCNEncoder,
+    "transformer": TransformerEncoder,
+    "fno": FNOEncoder,
+}
+
+
+def make_encoder(name: str, in_features: int, **kwargs: object) -> nn.Module:
+    """Build an encoder by name; an unknown name lists the known ones."""
+    if name not in ENCODERS:
+        raise ValueError(f"unknown encoder {name!r}; choose one of {sorted(ENCODERS)} "
+                         "(model/encoder=<name>)")
+    return ENCODERS[name](in_features, **kwargs)
