@@ -1,0 +1,10 @@
+# @package _global_
+# E8: operator rollout. Hypothesis: 250-step fine-tuning of E7 cuts long-horizon position drift.
+# Needs init_from=E7_RUN_DIR (a trained E7 run folder or its checkpoint).
+defaults:
+  - override /model/physics: c172x_linear
+  - override /model/encoder: fno
+  - override /schedule: finetune
+name: E8
+init_from: ???
+trainer: {max_epochs: 10}

@@ -1,0 +1,6 @@
+# @package model.net.encoder
+name: transformer
+d_model: 64
+heads: 4
+layers: 2
+dim_feedforward: 128

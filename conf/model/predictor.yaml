@@ -1,0 +1,18 @@
+# The one LightningModule and the one predictor; the blocks below are chosen per experiment.
+defaults:
+  - physics: null
+  - encoder: null
+  - gate: null
+  - uncertainty: null
+  - _self_
+
+_target_: ustar.lit.dynamics.DynamicsModule
+net:
+  _target_: ustar.models.predictor.NextStatePredictor
+  dt: ${data.dt}
+  head: {hidden: 128, layers: 1}
+  lambda_init: 1.0     # global physics coefficient of gated models (SPEC §3: initialised at 1)
+optimizer:
+  _target_: torch.optim.AdamW
+  lr: 1.0e-3
+  weight_decay: 1.0e-4

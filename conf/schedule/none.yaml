@@ -1,0 +1,2 @@
+# No training (E1: the physics prior is evaluated as is).
+stages: []

@@ -1,0 +1,11 @@
+_target_: lightning.Trainer
+accelerator: auto
+devices: 1
+max_epochs: 100                 # set by each experiment; must equal the schedule's epochs
+gradient_clip_val: 1.0          # rollout training back-propagates through many steps
+deterministic: true             # same seed, same metrics on CPU
+log_every_n_steps: 10
+limit_train_batches: ${budget.limit_train_batches}
+limit_val_batches: ${budget.limit_val_batches}
+num_sanity_val_steps: 1
+enable_progress_bar: true

@@ -1,0 +1,16 @@
+"""Train one variant: ``python train.py experiment=E5`` (see README and docs/training.md)."""
+
+import hydra
+from omegaconf import DictConfig
+
+from ustar.training import run
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float:
+    """Hydra entry point; returns the test one-step RMSE (for sweepers)."""
+    return float(run(cfg).get("test/one_step_rmse", float("nan")))
+
+
+if __name__ == "__main__":
+    main()

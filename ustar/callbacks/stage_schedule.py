@@ -1,0 +1,145 @@
+"""StageSchedule: staged training and rollout fine-tuning (SPEC §3, §3.1).
+
+A stage is plain config::
+
+    {name: short_rollout, epochs: 40, train: [mean], loss: {rollout: 1.0}, horizon: 8,
+     lr_scale: 1.0, gate_fixed: false}
+
+``train`` lists parameter groups (``physics encoder head gate variance``) or the aliases
+``all`` and ``mean`` (everything but the variance head). ``horizon`` is the number of
+recursive steps the training rollout runs (1 = one-step; 8, 50 and 250 for the rollout
+stages of E2-E5, E6-E7 and E8), back-propagated through the whole rollout.
+
+The active stage is a pure function of the epoch, so a resumed run re-applies its stage;
+one optimizer is built once and frozen parameters keep ``grad=None``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+
+from ustar.lit.dynamics import GROUPS, DynamicsModule
+
+ALIASES = {"all": GROUPS, "mean": tuple(g for g in GROUPS if g != "variance")}
+STAGE_KEYS = {"name", "epochs", "train", "loss", "horizon", "lr_scale", "gate_fixed"}
+
+
+def scaled_epochs(epochs: int, scale: float) -> int:
+    """A stage's epochs under a budget scale; every stage keeps at least one epoch."""
+    return max(1, round(epochs * scale))
+
+
+class StageSchedule(L.Callback):
+    """Runs `stages` in order; see the module docstring.
+
+    Args:
+        stages: the stage specs.
+        epoch_scale: multiplies every stage's epochs (``budget=quick`` and ``smoke``).
+    """
+
+    def __init__(self, stages: list[dict[str, Any]], epoch_scale: float = 1.0) -> None:
+        if not stages:
+            raise ValueError("schedule.stages is empty: give at least one stage")
+        if epoch_scale <= 0:
+            raise ValueError(f"budget.epoch_scale={epoch_scale} must be > 0")
+        for i, stage in enumerate(stages):
+            unknown = set(stage) - STAGE_KEYS
+            if unknown:
+                raise ValueError(f"stage {i} ({stage.get('name')}): unknown keys "
+                                 f"{sorted(unknown)}; allowed {sorted(STAGE_KEYS)}")
+            if int(stage.get("epochs", 0)) < 1:
+                raise ValueError(f"stage {i} ({stage.get('name')}): epochs="
+                                 f"{stage.get('epochs')} must be >= 1")
+            if int(stage.get("horizon", 1)) < 1:
+                raise ValueError(f"stage {i}: horizon={stage.get('horizon')} must be >= 1")
+            for group in stage.get("train", ["all"]):
+                if group not in GROUPS and group not in ALIASES:
+                    raise ValueError(f"stage {i} ({stage.get('name')}): unknown parameter "
+                                     f"group {group!r}; use {list(GROUPS)} or "
+                                     f"{list(ALIASES)}")
+            if not stage.get("loss"):
+                raise ValueError(f"stage {i} ({stage.get('name')}): no loss weights")
+        self.stages = [dict(s) for s in stages]
+        self.epoch_scale = float(epoch_scale)
+        self.epochs = [scaled_epochs(int(s["epochs"]), self.epoch_scale) for s in stages]
+        self.applied: list[int] = []
+
+    @property
+    def nominal_epochs(self) -> int:
+        """Sum of the configured (unscaled) epochs."""
+        return sum(int(s["epochs"]) for s in self.stages)
+
+    @property
+    def total_epochs(self) -> int:
+        """Sum of the scaled epochs: the Trainer's max_epochs."""
+        return sum(self.epochs)
+
+    @property
+    def max_horizon(self) -> int:
+        """Longest rollout any stage trains."""
+        return max(int(s.get("horizon", 1)) for s in self.stages)
+
+    def stage_at(self, epoch: int) -> tuple[int, dict[str, Any]]:
+        """(index, stage) active at `epoch` (0-based); past the end, the last stage."""
+        end = 0
+        for i, n in enumerate(self.epochs):
+            end += n
+            if epoch < end:
+                return i, self.stages[i]
+        return len(self.stages) - 1, self.stages[-1]
+
+    def apply(self, pl_module: DynamicsModule, epoch: int) -> int:
+        """Set trainable parameters, loss weights, horizon, lr and gate mode for `epoch`."""
+        index, stage = self.stage_at(epoch)
+        groups: set[str] = set()
+        for g in stage.get("train", ["all"]):
+            groups.update(ALIASES.get(g, (g,)))
+        for name, params in pl_module.parameter_groups().items():
+            for p in params:
+                p.requires_grad_(name in groups)
+                if name not in groups:
+                    p.grad = None
+        pl_module.loss_weights = {k: float(v) for k, v in stage["loss"].items()}
+        pl_module.horizon = int(stage.get("horizon", 1))
+        pl_module.stage_index = index
+        pl_module.net.gate_fixed = bool(stage.get("gate_fixed", False))
+        trainer = pl_module._trainer
+        if trainer is not None and trainer.optimizers:
+            scale = float(stage.get("lr_scale", 1.0))
+            for group in trainer.optimizers[0].param_groups:
+                group["lr"] = group["base_lr"] * scale
+        return index
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        """Check the schedule against the trainer before any training starts."""
+        if stage == "fit" and trainer.max_epochs != self.total_epochs:
+            raise ValueError(f"the stage schedule runs {self.total_epochs} epochs but "
+                             f"trainer.max_epochs={trainer.max_epochs}; make them agree")
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Apply the stage of the (possibly resumed) start epoch before the sanity check."""
+        assert isinstance(pl_module, DynamicsModule)
+        self.apply(pl_module, trainer.current_epoch)
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Apply the epoch's stage and log it."""
+        assert isinstance(pl_module, DynamicsModule)
+        index = self.apply(pl_module, trainer.current_epoch)
+        if not self.applied or self.applied[-1] != index:
+            self.applied.append(index)
+        pl_module.log("train/stage", float(index + 1), on_step=False, on_epoch=True)
+        pl_module.log("train/horizon", float(pl_module.horizon), on_step=False, on_epoch=True)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Stages run so far (a record, not needed to resume)."""
+        return {"applied": list(self.applied), "epochs": list(self.epochs)}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore the record; refuses a checkpoint made with another stage layout."""
+        if state_dict.get("epochs") and list(state_dict["epochs"]) != self.epochs:
+            raise ValueError(f"checkpoint stage epochs {state_dict['epochs']} differ from "
+                             f"the configured {self.epochs}: resume with the same schedule "
+                             "and budget")
+        self.applied = list(state_dict.get("applied", []))

@@ -1,0 +1,146 @@
+"""FlightDataModule: history windows of the generated episodes, split by episode (SPEC §2).
+
+``prepare_data`` generates the dataset when it is missing (as torchvision datasets download
+theirs), so a first ``python train.py`` on a fresh checkout just works. ``setup`` loads and
+verifies it, fits the normalisation on the training episodes only, and builds window
+datasets for train, val, test and every other subset. The statistics are returned from
+``state_dict()`` so they travel with the checkpoint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader
+
+from ustar.data.episodes import Dataset, Episode, check_dataset
+from ustar.data.normalization import Statistics, fit_statistics
+from ustar.data.windows import WindowDataset, identity_collate
+
+EVAL_SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay", "ood_noise")
+
+
+class FlightDataModule(L.LightningDataModule):
+    """Windows of one dataset folder.
+
+    Args:
+        root: dataset folder (generated there if missing).
+        generator: the dataset definition (``conf/dataset/c172x.yaml``) used to generate it.
+        history: H, samples of history per window.
+        horizon: K, future targets per training window (the longest rollout trained).
+        batch_size: windows per batch.
+        num_workers: DataLoader worker processes (0 under joblib sweeps).
+        train_stride: keep every n-th training window (budget configs thin epochs this way).
+        eval_stride: keep every n-th window of val/test/OOD one-step loaders.
+        seed: seeds the training shuffle.
+        train_subset, val_subset, test_subset: subset names of the split.
+        generate_workers: processes for generation (None: all cores).
+        verify: check every file's SHA-256 against the manifest on load.
+    """
+
+    def __init__(self, root: str, generator: dict[str, Any] | None = None, history: int = 50,
+                 horizon: int = 1, batch_size: int = 256, num_workers: int = 0,
+                 train_stride: int = 1, eval_stride: int = 1, seed: int = 0,
+                 train_subset: str = "train", val_subset: str = "val",
+                 test_subset: str = "test", generate_workers: int | None = None,
+                 verify: bool = True) -> None:
+        super().__init__()
+        if history < 1 or horizon < 1:
+            raise ValueError(f"data.history={history} and data.horizon={horizon} must be >= 1")
+        self.root = Path(root)
+        self.generator = generator
+        self.history, self.horizon = history, horizon
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.train_stride, self.eval_stride = train_stride, eval_stride
+        self.seed = seed
+        self.split = {"train": train_subset, "val": val_subset, "test": test_subset}
+        self.generate_workers, self.verify = generate_workers, verify
+        self.dataset: Dataset | None = None
+        self.stats: Statistics | None = None
+
+    # -- data on disk ---------------------------------------------------------------------
+    def prepare_data(self) -> None:
+        """Generate the dataset (only what is missing) unless it is complete."""
+        from ustar.data.generate import generate_dataset
+
+        if (self.root / "manifest.json").is_file() and not check_dataset(self.root,
+                                                                         checksums=False):
+            return
+        if self.generator is None:
+            raise FileNotFoundError(f"dataset {self.root} is missing or incomplete and no "
+                                    "data.generator config is given to generate it")
+        generate_dataset(self.generator, self.root, workers=self.generate_workers)
+
+    def setup(self, stage: str | None = None) -> None:
+        """Load (verified), fit normalisation on train, build the window datasets."""
+        if self.dataset is not None:
+            return
+        from ustar.data.episodes import load_dataset
+
+        self.dataset = load_dataset(self.root, verify=self.verify)
+        train = self.episodes("train")
+        if self.stats is None:  # a checkpoint's statistics win over refitting
+            self.stats = fit_statistics(train, self.history)
+        self.check_horizon(self.horizon)
+
+    def check_horizon(self, steps: int) -> None:
+        """Raise unless every episode is long enough for history + `steps`."""
+        assert self.dataset is not None
+        shortest = min(e.length for eps in self.dataset.by_subset.values() for e in eps)
+        if self.history + steps > shortest:
+            raise ValueError(f"history {self.history} + horizon {steps} exceeds the shortest "
+                             f"episode ({shortest} samples): shorten the rollout horizon or "
+                             "generate longer episodes (data.generator.episode_s)")
+
+    def episodes(self, name: str) -> list[Episode]:
+        """Episodes of a split role (train/val/test) or of any subset by name."""
+        assert self.dataset is not None, "call setup() first"
+        return self.dataset.episodes(self.split.get(name, name))
+
+    # -- loaders --------------------------------------------------------------------------
+    def windows(self, name: str, horizon: int = 1, stride: int = 1) -> WindowDataset:
+        """Windows of a split role or subset."""
+        return WindowDataset(self.episodes(name), self.history, horizon, stride)
+
+    def _loader(self, data: WindowDataset, shuffle: bool) -> DataLoader:
+        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
+        return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle,
+                          generator=generator, collate_fn=identity_collate,
+                          num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        """Shuffled training windows with `horizon` targets."""
+        return self._loader(self.windows("train", self.horizon, self.train_stride), True)
+
+    def val_dataloader(self) -> DataLoader:
+        """One-step validation windows."""
+        return self._loader(self.windows("val", 1, self.eval_stride), False)
+
+    def test_dataloader(self) -> DataLoader:
+        """One-step test windows."""
+        return self._loader(self.windows("test", 1, self.eval_stride), False)
+
+    def subset_dataloader(self, subset: str, horizon: int = 1) -> DataLoader:
+        """One-step windows of any subset (OOD evaluation)."""
+        return self._loader(self.windows(subset, horizon, self.eval_stride), False)
+
+    # -- checkpoint -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The fitted statistics (plain tensors)."""
+        return {} if self.stats is None else dict(self.stats.__dict__)
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Reuse a checkpoint's statistics instead of refitting."""
+        if state_dict:
+            self.stats = Statistics(**state_dict)
+
+    @property
+    def subsets(self) -> Sequence[str]:
+        """All subsets of the loaded dataset."""
+        assert self.dataset is not None
+        return self.dataset.subsets

@@ -1,0 +1,135 @@
+"""DynamicsModule: the only LightningModule; it trains every variant E1-E8.
+
+Variants differ only in the ``net`` spec and in the loss weights and rollout horizon that the
+StageSchedule callback sets each epoch. Hyper-parameters are plain dicts (no pickled
+objects), so checkpoints load with ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor
+
+from ustar.lit import losses
+from ustar.metrics import regression_metrics
+from ustar.models.predictor import NextStatePredictor
+from ustar.models.rollout import rollout
+from ustar.types import DYNAMIC_DIM, STATE_NAMES, Window
+from ustar.utils.build import build
+
+#: Parameter groups by sub-module; a stage can train or re-scale each one.
+GROUPS = ("physics", "encoder", "head", "gate", "variance")
+
+
+class DynamicsModule(L.LightningModule):
+    """Trains a `NextStatePredictor`.
+
+    Args:
+        net: the predictor spec (``_target_`` + kwargs), built here.
+        optimizer: ``_target_`` + kwargs of a torch optimizer (lr is the base rate).
+        loss: initial loss weights (StageSchedule rewrites them per stage).
+        horizon: initial rollout horizon in training (StageSchedule rewrites it).
+    """
+
+    def __init__(self, net: dict[str, Any], optimizer: dict[str, Any],
+                 loss: dict[str, float] | None = None, horizon: int = 1) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.net: NextStatePredictor = build(net)
+        self.loss_weights: dict[str, float] = dict(loss or {"mse": 1.0})
+        self.horizon = int(horizon)
+        self.stage_index = 0
+        probabilistic = self.net.probabilistic
+        self.val_metrics = regression_metrics("val/one_step_", probabilistic)
+        self.test_metrics = regression_metrics("test/one_step_", probabilistic)
+
+    # -- inference ----------------------------------------------------------------------
+    def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Any:
+        """One-step prediction (physical units)."""
+        return self.net(states, controls, wind)
+
+    def predict_window(self, batch: Window) -> Any:
+        """One-step prediction for a batch of windows."""
+        H = batch.history
+        return self.net(batch.states, batch.controls[:, :H], batch.wind[:, :H])
+
+    # -- training -----------------------------------------------------------------------
+    def training_step(self, batch: Window, batch_idx: int) -> Tensor:
+        """Roll out `horizon` steps (1 = one-step) and combine the active loss terms."""
+        steps = self.horizon
+        if steps > batch.horizon:
+            raise ValueError(f"stage horizon {steps} exceeds the {batch.horizon} targets the "
+                             "data module serves; set data.horizon >= every stage horizon")
+        out = rollout(self.net, batch.states, batch.controls, batch.wind, steps)
+        norm = self.net.norm
+        terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
+                                self.loss_weights, norm.state_std, norm.delta_std,
+                                self.net.dt)
+        self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()},
+                      batch_size=batch.size, prog_bar=False)
+        self.log("train/loss", terms["total"].detach(), batch_size=batch.size, prog_bar=True)
+        return terms["total"]
+
+    # -- validation / test --------------------------------------------------------------
+    def _one_step(self, batch: Window, metrics: Any, prefix: str) -> None:
+        pred = self.predict_window(batch)
+        norm = self.net.norm
+        target = batch.future[:, 0]
+        # metrics in state z-score units: the paper's "normalised" one-step RMSE
+        z_mean = (pred.mean - norm.state_mean) / norm.state_std
+        z_target = (target - norm.state_mean) / norm.state_std
+        z_std = None if pred.std is None else pred.std / norm.state_std
+        metrics.update(preds=z_mean, std=z_std, target=z_target)
+        self.log(f"{prefix}/loss", losses.mse(pred.mean, target, norm.delta_std),
+                 batch_size=batch.size, prog_bar=prefix == "val")
+        if "gate" in pred.extras:
+            gate = pred.extras["gate"].mean(0)
+            self.log_dict({f"{prefix}/gate_{STATE_NAMES[i]}": gate[i]
+                           for i in range(DYNAMIC_DIM)}, batch_size=batch.size)
+
+    def validation_step(self, batch: Window, batch_idx: int) -> None:
+        """One-step metrics on the validation windows."""
+        self._one_step(batch, self.val_metrics, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        """Log the epoch's metrics; ``val/one_step_rmse`` is what checkpoints monitor."""
+        self.log_dict(self.val_metrics.compute(), prog_bar=False)
+        self.val_metrics.reset()
+        lam = self.net.physics_coefficient
+        if lam is not None:
+            self.log("train/lambda", lam.detach())
+
+    def test_step(self, batch: Window, batch_idx: int) -> None:
+        """One-step metrics on the test windows."""
+        self._one_step(batch, self.test_metrics, "test")
+
+    def on_test_epoch_end(self) -> None:
+        """Log the test metrics."""
+        self.log_dict(self.test_metrics.compute())
+        self.test_metrics.reset()
+
+    # -- optimisation -------------------------------------------------------------------
+    def parameter_groups(self) -> dict[str, list[torch.nn.Parameter]]:
+        """Parameters by group name (``log_lambda`` belongs to the gate group)."""
+        groups: dict[str, list[torch.nn.Parameter]] = {g: [] for g in GROUPS}
+        for name, param in self.net.named_parameters():
+            top = name.split(".")[0]
+            groups["gate" if top == "log_lambda" else top].append(param)
+        return {g: p for g, p in groups.items() if p}
+
+    def configure_optimizers(self) -> Any:
+        """One optimizer over every parameter, one named group per sub-module.
+
+        Frozen parameters keep ``grad=None`` and AdamW skips them, weight decay included, so
+        stages switch what trains without rebuilding the optimizer (robust on resume).
+        """
+        spec = dict(self.hparams["optimizer"])
+        base_lr = float(spec["lr"])
+        groups = [{"params": p, "name": g, "base_lr": base_lr}
+                  for g, p in self.parameter_groups().items()]
+        if not groups:
+            return None
+        return build(spec, params=groups)

@@ -1,0 +1,174 @@
+"""The next-state predictor behind every variant E1-E8 (SPEC §3, our Table 4).
+
+One module, configured by which blocks it has; each ``conf/experiment/E*.yaml`` picks them:
+
+========  ===========  ========  =====  ========  ===========================================
+variant   physics      encoder   gate   variance  next-state map
+========  ===========  ========  =====  ========  ===========================================
+E1        yes          --        --     --        d' = d + dt F
+E2        --           GRU       --     --        x' = x + NN(history)
+E3        yes          GRU       --     --        d' = d + dt (F + r)
+E4        yes          GRU       yes    --        d' = d + dt (lambda F + g * r)
+E5        yes          GRU       yes    yes       E4 + Gaussian head
+E6        --           FNO       --     --        as E2
+E7, E8    yes          FNO       --     --        as E3
+========  ===========  ========  =====  ========  ===========================================
+
+F is the physics prior's RK4-averaged derivative of the dynamic states d = (u..r) over the
+step (``(rk4(x) - x) / dt``), r the learned derivative residual and g the state-dependent
+gate. Kinematic states follow from d and d' exactly as the data reconstruct them
+(``kinematic_step``), so the residual variants predict position and attitude physically.
+Inputs are normalised inside the module (statistics in buffers, saved in every checkpoint).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from ustar.data.normalization import Statistics, relative_history
+from ustar.nn.encoders import make_encoder
+from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
+from ustar.physics import kinematic_step, rk4_step
+from ustar.types import CONTROL_DIM, DYNAMIC_DIM, STATE_DIM, WIND_DIM, Prediction
+from ustar.utils.build import build
+
+INPUT_DIM = STATE_DIM + CONTROL_DIM + WIND_DIM
+
+
+class Normalizer(nn.Module):
+    """Training-set statistics as buffers: they travel with the state dict (SPEC §2)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("state_mean", torch.zeros(STATE_DIM))
+        self.register_buffer("state_std", torch.ones(STATE_DIM))
+        self.register_buffer("input_mean", torch.zeros(INPUT_DIM))
+        self.register_buffer("input_std", torch.ones(INPUT_DIM))
+        self.register_buffer("delta_std", torch.ones(STATE_DIM))
+        self.register_buffer("fitted", torch.tensor(False))
+
+    def set(self, stats: Statistics) -> None:
+        """Copy fitted statistics in (in place, so optimisers and devices are unaffected)."""
+        for name, value in stats.__dict__.items():
+            getattr(self, name).copy_(value)
+        self.fitted.fill_(True)
+
+    def statistics(self) -> Statistics:
+        """The statistics held."""
+        return Statistics(self.state_mean, self.state_std, self.input_mean, self.input_std,
+                          self.delta_std)
+
+
+class NextStatePredictor(nn.Module):
+    """Predicts x_{k+1} from the history at k; see the module docstring for the variants.
+
+    Args:
+        dt: the sample interval [s].
+        physics: spec of the physics prior (``_target_`` + kwargs), or None.
+        encoder: ``{name: gru|tcn|transformer|fno, ...kwargs}``, or None (physics only).
+        head: residual head kwargs (hidden, layers).
+        gate: gate kwargs (hidden, init_logit), or None for no gate.
+        uncertainty: Gaussian head kwargs (hidden, min_std, init_std), or None.
+        lambda_init: initial value of the global physics coefficient (gated models).
+    """
+
+    def __init__(self, dt: float, physics: dict[str, Any] | None = None,
+                 encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
+                 gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
+                 lambda_init: float = 1.0) -> None:
+        super().__init__()
+        if physics is None and encoder is None:
+            raise ValueError("a predictor needs a physics prior, an encoder, or both")
+        if gate is not None and (physics is None or encoder is None):
+            raise ValueError("the gate fuses physics with a residual: it needs both "
+                             "model.net.physics and model.net.encoder")
+        self.dt = float(dt)
+        self.norm = Normalizer()
+        self.physics = build(physics) if physics is not None else None
+        self.encoder: nn.Module | None = None
+        self.head: nn.Module | None = None
+        if encoder is not None:
+            spec = dict(encoder)
+            self.encoder = make_encoder(spec.pop("name"), INPUT_DIM, **spec)
+            # residual models learn the 6 dynamic derivatives, data models all 12 increments
+            out = DYNAMIC_DIM if self.physics is not None else STATE_DIM
+            self.head = ResidualHead(self.encoder.out_features, out, **(head or {}))
+        self.gate = None
+        self.log_lambda: nn.Parameter | None = None
+        if gate is not None:
+            assert self.encoder is not None
+            gate_in = self.encoder.out_features + 2 * DYNAMIC_DIM
+            self.gate = SigmoidGate(gate_in, DYNAMIC_DIM, **gate)
+            # lambda = exp(log_lambda) stays positive: the physics branch can shrink, not flip
+            self.log_lambda = nn.Parameter(torch.tensor(float(lambda_init)).log())
+        self.variance = None
+        if uncertainty is not None:
+            if self.encoder is None:
+                raise ValueError("the Gaussian head reads the encoder's features: "
+                                 "model.net.uncertainty needs model.net.encoder")
+            self.variance = GaussianHead(self.encoder.out_features, STATE_DIM, **uncertainty)
+        # Stage switches (SPEC §3.1, set by StageSchedule): stage 1 holds gate and lambda at 1.
+        self.gate_fixed = False
+
+    @property
+    def probabilistic(self) -> bool:
+        """Whether predictions carry a std."""
+        return self.variance is not None
+
+    @property
+    def physics_coefficient(self) -> Tensor | None:
+        """The global physics coefficient lambda (gated models)."""
+        return None if self.log_lambda is None else self.log_lambda.exp()
+
+    def features(self, states: Tensor, controls: Tensor, wind: Tensor) -> Tensor:
+        """Normalised network input per history sample: relative states, controls, wind.
+
+        Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> (B, H, 19)
+        """
+        x = torch.cat([relative_history(states), controls, wind], dim=-1)
+        return (x - self.norm.input_mean) / self.norm.input_std
+
+    def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
+        """Next state from a history (physical units in and out).
+
+        Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> mean (B, 12)
+        """
+        x, c, w = states[:, -1], controls[:, -1], wind[:, -1]
+        extras: dict[str, Tensor] = {}
+        feats = None
+        if self.encoder is not None:
+            feats = self.encoder(self.features(states, controls, wind))
+        if self.physics is None:  # data-driven: increments of all 12 states
+            assert self.head is not None and feats is not None
+            mean = x + self.head(feats) * self.norm.delta_std
+        else:
+            d = x[:, :DYNAMIC_DIM]
+            F = (rk4_step(self.physics, x, c, w, self.dt)[:, :DYNAMIC_DIM] - d) / self.dt
+            drift = F
+            if self.head is not None:
+                assert feats is not None
+                scale = self.norm.delta_std[:DYNAMIC_DIM] / self.dt  # derivative units
+                r = self.head(feats) * scale
+                lam = torch.ones((), device=x.device) if self.log_lambda is None else (
+                    self.log_lambda.exp())
+                if self.gate is not None and not self.gate_fixed:
+                    assert self.log_lambda is not None
+                    gate_in = torch.cat([feats, F / scale, (d - self.norm.state_mean[:6])
+                                         / self.norm.state_std[:6]], dim=-1)
+                    g = self.gate(gate_in)
+                else:
+                    g = torch.ones_like(r)
+                    lam = torch.ones((), device=x.device)
+                drift = lam * F + g * r
+                extras.update(physics=lam * F, residual=g * r, physics_raw=F)
+                if self.gate is not None:
+                    extras["gate"] = g
+            mean = kinematic_step(x, d + self.dt * drift, self.dt)
+        std = None
+        if self.variance is not None:
+            assert feats is not None
+            std = self.variance(feats) * self.norm.delta_std
+        return Prediction(mean=mean, std=std, extras=extras)

@@ -1,0 +1,160 @@
+"""The training run behind ``python train.py``: validate, build, fit, test, write results.
+
+Kept apart from the Hydra entry point so tests call `run(cfg)` on a composed config.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.loggers import TensorBoardLogger
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import MissingMandatoryValue
+
+from ustar.callbacks.stage_schedule import StageSchedule
+from ustar.data.datamodule import FlightDataModule
+from ustar.data.episodes import atomic_write_json, atomic_write_text
+from ustar.lit.dynamics import DynamicsModule
+from ustar.nn.encoders import ENCODERS
+from ustar.utils.build import build, to_plain
+
+log = logging.getLogger(__name__)
+
+
+class ConfigError(ValueError):
+    """A training config that cannot run; raised before any data or training work."""
+
+
+def checkpoint_file(path: str | Path, what: str) -> Path:
+    """A checkpoint file, or a run folder's ``checkpoints/{last,best}.ckpt``."""
+    p = Path(path)
+    if p.is_dir():
+        for name in ("checkpoints/last.ckpt", "checkpoints/best.ckpt"):
+            if (p / name).is_file():
+                return p / name
+        raise ConfigError(f"{what}={path}: the folder has no checkpoints/last.ckpt; give a run "
+                          "folder of a finished training run or a .ckpt file")
+    if not p.is_file():
+        raise ConfigError(f"{what}={path}: no such checkpoint file or run folder")
+    return p
+
+
+def make_schedule(cfg: DictConfig) -> StageSchedule | None:
+    """The stage schedule, or None for untrained variants (E1)."""
+    stages = to_plain(cfg.schedule.stages)
+    if not cfg.train:
+        return None
+    if not stages:
+        raise ConfigError("train=true but schedule.stages is empty: choose a schedule "
+                          "(schedule=two_stage) or set train=false")
+    try:
+        return StageSchedule(stages, epoch_scale=float(cfg.budget.epoch_scale))
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+
+
+def validate(cfg: DictConfig) -> StageSchedule | None:
+    """Check everything that would otherwise fail late: raises ConfigError with the fix."""
+    encoder = cfg.model.net.get("encoder")
+    if encoder is not None and encoder.get("name") not in ENCODERS:
+        raise ConfigError(f"model.net.encoder.name={encoder.get('name')!r} is not known; "
+                          f"choose one of {sorted(ENCODERS)} (model/encoder=<name>)")
+    schedule = make_schedule(cfg)
+    if schedule is not None and schedule.nominal_epochs != int(cfg.trainer.max_epochs):
+        raise ConfigError(f"the stages of schedule add up to {schedule.nominal_epochs} epochs "
+                          f"but trainer.max_epochs={cfg.trainer.max_epochs}; make them equal")
+    gen = cfg.data.generator
+    samples = round(float(gen.episode_s) / float(gen.dt)) + 1
+    horizon = schedule.max_horizon if schedule is not None else 1
+    if int(cfg.data.history) + horizon > samples:
+        raise ConfigError(f"history {cfg.data.history} + rollout horizon {horizon} needs "
+                          f"{int(cfg.data.history) + horizon} samples, but an episode of "
+                          f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
+                          "data.generator.episode_s")
+    try:
+        init_from = cfg.init_from
+    except MissingMandatoryValue:
+        raise ConfigError(f"{cfg.name} starts from a trained E7 run: train it first "
+                          "(python train.py experiment=E7) and pass init_from=<E7 run folder "
+                          "or checkpoint>") from None
+    if init_from is not None:
+        checkpoint_file(init_from, "init_from")
+    if cfg.ckpt_path is not None:
+        checkpoint_file(cfg.ckpt_path, "ckpt_path")
+    return schedule
+
+
+def load_weights(module: DynamicsModule, path: Path) -> None:
+    """Copy a checkpoint's network weights (and its normalisation) into `module`."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    if unexpected or [m for m in missing if m.startswith("net.")]:
+        raise ConfigError(f"init_from={path}: its network does not match this experiment's "
+                          f"(missing {missing[:5]}, unexpected {unexpected[:5]}); E8 must start "
+                          "from an E7 run")
+
+
+def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
+    """The data module of `cfg` serving `horizon` training targets."""
+    spec = to_plain(cfg.data)
+    spec.pop("dt")
+    spec.update(horizon=horizon, seed=int(cfg.seed))
+    return build(spec)
+
+
+def run(cfg: DictConfig) -> dict[str, Any]:
+    """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
+    schedule = validate(cfg)
+    out = Path(cfg.paths.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    L.seed_everything(int(cfg.seed), workers=True)
+    horizon = schedule.max_horizon if schedule is not None else 1
+    datamodule = make_datamodule(cfg, horizon)
+    module: DynamicsModule = build(cfg.model)
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    assert datamodule.stats is not None
+    module.net.norm.set(datamodule.stats)
+    if cfg.init_from is not None:
+        load_weights(module, checkpoint_file(cfg.init_from, "init_from"))
+
+    callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
+    if schedule is not None:
+        callbacks.insert(0, schedule)
+    trainer_spec = to_plain(cfg.trainer)
+    trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
+    logger = TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
+                               default_hp_metric=False)
+    trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=logger)
+
+    timing: dict[str, float] = {}
+    if schedule is not None:
+        start = time.perf_counter()
+        ckpt = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
+        timing["train_s"] = time.perf_counter() - start
+        best = Path(cfg.paths.output_dir) / "checkpoints" / "best.ckpt"
+        if best.is_file():  # evaluate the best validation epoch, like the checkpoint monitor
+            state = torch.load(best, map_location="cpu", weights_only=True)
+            module.load_state_dict(state["state_dict"])
+    else:  # untrained variants still get a loadable checkpoint for eval.py
+        trainer.strategy.connect(module)
+        trainer.save_checkpoint(out / "checkpoints" / "last.ckpt", weights_only=True)
+    metrics: dict[str, Any] = {}
+    # the test loop computes one-step metrics; run it on val too and rename the keys
+    for split, loader in (("val", datamodule.val_dataloader()),
+                          ("test", datamodule.test_dataloader())):
+        result = trainer.test(module, dataloaders=loader, verbose=False)[0]
+        metrics.update({k.replace("test/", f"{split}/"): float(v) for k, v in result.items()})
+    metrics.update({f"time/{k}": v for k, v in timing.items()})
+    metrics["run/name"] = str(cfg.name)
+    metrics["run/seed"] = int(cfg.seed)
+    atomic_write_json(out / "metrics.json", metrics)
+    log.info("metrics written to %s", out / "metrics.json")
+    return metrics
