@@ -57,6 +57,15 @@ def test_torch_matches_numpy_along_any_axis():
         np.testing.assert_allclose(got.numpy(), ref, rtol=1e-12)
 
 
+def test_torch_operator_is_differentiable_and_accepts_numpy_scalars():
+    x = torch.randn(3, 9, 12, requires_grad=True)
+    d = finite_difference(x, np.float32(DT), axis=1)  # a numpy scalar dt is fine
+    d.square().sum().backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
+    two = finite_difference(torch.tensor([[0.0], [1.0]]), DT)  # 2 samples: both one-sided
+    torch.testing.assert_close(two, torch.full((2, 1), 1 / DT))
+
+
 def test_psi_across_the_branch_cut():
     t = np.arange(0, 2.0 + DT / 2, DT)
     rate = 0.8  # rad/s yaw rate, heading sweeps through ±π

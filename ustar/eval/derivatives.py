@@ -25,7 +25,11 @@ __all__ = ["finite_difference", "state_derivatives", "unwrap"]
 
 
 def _check(x: np.ndarray | Tensor, dt: float, axis: int) -> int:
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+    try:
+        ok = math.isfinite(float(dt)) and float(dt) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         raise ValueError(f"finite_difference needs a positive finite sample time dt, got {dt!r}")
     ndim = x.ndim
     if not -ndim <= axis < ndim:
@@ -68,7 +72,7 @@ def finite_difference(x: ArrayT, dt: float, axis: int = 0) -> ArrayT:
     """
     axis = _check(x, dt, axis)
     if isinstance(x, np.ndarray):
-        return np.gradient(np.asarray(x, dtype=np.result_type(x, np.float64)), dt, axis=axis,
+        return np.gradient(np.asarray(x, dtype=np.result_type(x, np.float64)), float(dt), axis=axis,
                            edge_order=1)
     xt = x if x.is_floating_point() else x.double()
     return torch.gradient(xt, spacing=float(dt), dim=axis, edge_order=1)[0]
