@@ -146,7 +146,7 @@ def build_mapping(params: Mapping[str, Any], cfg: DictConfig, n_servo: int,
         raise ConversionError(f"mapping.use_override={mp.use_override!r}; "
                               "use when_missing or always")
     if override is not None and (mp.use_override == "always" or logged is None):
-        surfaces, source = [dict(s) for s in override], "override"  # type: ignore[union-attr]
+        surfaces, source = [dict(s) for s in override], "override"  # type: ignore[union-attr,arg-type]
     elif logged is not None:
         surfaces, source = logged, "log"
     else:
@@ -238,7 +238,7 @@ def clean_series(data: Mapping[str, np.ndarray], prefer_sample: bool) -> Series:
 
 def array_field(series: Series, name: str) -> np.ndarray:
     """Array field ``name[0..n-1]`` of a topic as (N, n)."""
-    cols = []
+    cols: list[np.ndarray] = []
     while f"{name}[{len(cols)}]" in series.data:
         cols.append(series.data[f"{name}[{len(cols)}]"].astype(np.float64))
     return np.stack(cols, 1) if cols else np.zeros((series.t_us.shape[0], 0))
@@ -299,7 +299,7 @@ def resample(t_us: np.ndarray, grid: np.ndarray, tol_us: float, held: bool) -> R
 def runs(mask: np.ndarray, breaks: np.ndarray) -> list[tuple[int, int]]:
     """Maximal [start, stop) runs of True in `mask`, also cut before every True in `breaks`."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-    out = []
+    out: list[tuple[int, int]] = []
     for a, b in zip(edges[::2], edges[1::2]):
         cuts = [int(a), *(int(k) for k in np.flatnonzero(breaks[a + 1 : b]) + a + 1), int(b)]
         out.extend(zip(cuts[:-1], cuts[1:]))
@@ -501,7 +501,8 @@ def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -
     dcm = quaternion_to_dcm(q_g)
     v_body = np.einsum("tji,tj->ti", dcm, v_ned)  # R^T v: NED -> body
     for a, b in runs(~bad, breaks):
-        seg = {"start_us": int(grid[a]), "stop_us": int(grid[b - 1]), "samples": b - a}
+        seg: dict[str, Any] = {"start_us": int(grid[a]), "stop_us": int(grid[b - 1]),
+                               "samples": b - a}
         if b - a < min_len:
             seg.update(kept=False, reason=f"{b - a} samples < minimum {min_len} "
                                           f"(min_segment_s={cfg.min_segment_s})")
@@ -585,7 +586,8 @@ def convert_dataset(cfg: DictConfig, command: str | None = None) -> dict[str, An
         for entry in json.loads(old.read_text()).get("episodes", []):
             (root / entry["file"]).unlink(missing_ok=True)
     subset = str(cfg.subset)
-    sources, episodes = [], []
+    sources: list[dict[str, Any]] = []
+    episodes: list[dict[str, Any]] = []
     for name, path in logs:
         res = convert_log(path, cfg, name)
         for seg_meta, seg in zip([s for s in res.record["segments"] if s["kept"]], res.segments):
