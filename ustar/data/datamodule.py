@@ -65,14 +65,14 @@ class FlightDataModule(L.LightningDataModule):
     # -- data on disk ---------------------------------------------------------------------
     def prepare_data(self) -> None:
         """Generate the dataset (only what is missing) unless it is complete."""
-        from ustar.data.generate import generate_dataset
-
         if (self.root / "manifest.json").is_file() and not check_dataset(self.root,
                                                                          checksums=False):
             return
         if self.generator is None:
             raise FileNotFoundError(f"dataset {self.root} is missing or incomplete and no "
                                     "data.generator config is given to generate it")
+        from ustar.data.generate import generate_dataset  # JSBSim only when generating
+
         generate_dataset(self.generator, self.root, workers=self.generate_workers)
 
     def setup(self, stage: str | None = None) -> None:

@@ -1,7 +1,7 @@
 # @package model.net.encoder
 # 1-D Fourier neural operator over the history's time axis (E6-E8)
 name: fno
-width: 64
-modes: 16
+width: 32
+modes: 12
 layers: 4
 padding: 8

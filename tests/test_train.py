@@ -1,0 +1,239 @@
+"""Training end to end on the tiny dataset: runs, stages, resume, checkpoints, E8 from E7."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from ustar.callbacks.stage_schedule import StageSchedule
+from ustar.lit.dynamics import DynamicsModule
+from ustar.training import ConfigError, run, validate
+from ustar.utils.build import build
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def trainable_groups(module: DynamicsModule) -> set[str]:
+    return {g for g, ps in module.parameter_groups().items() if all(p.requires_grad for p in ps)}
+
+
+def test_e2_smoke_run_writes_metrics_logs_and_checkpoints(cfg) -> None:
+    c = cfg("experiment=E2")
+    metrics = run(c)
+    out = Path(c.paths.output_dir)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved == metrics
+    for key in ("val/one_step_rmse", "test/one_step_rmse"):
+        assert 0 < saved[key] < 1.0
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+    assert (out / "checkpoints" / "best.ckpt").is_file()
+    assert list((out / "tensorboard").glob("events.out.tfevents.*"))
+    assert (out / "config.yaml").is_file()
+
+
+def test_same_seed_gives_same_metrics_on_cpu(cfg, tmp_path: Path) -> None:
+    a = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'a'}"))
+    b = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'b'}"))
+    drop = {k for k in a if k.startswith("time/")}
+    assert {k: v for k, v in a.items() if k not in drop} == {
+        k: v for k, v in b.items() if k not in drop}
+
+
+def test_e1_is_evaluated_without_training(cfg) -> None:
+    c = cfg("experiment=E1")
+    metrics = run(c)
+    assert "time/train_s" not in metrics
+    assert metrics["test/one_step_rmse"] > 0
+    state = torch.load(Path(c.paths.output_dir) / "checkpoints/last.ckpt", weights_only=True)
+    assert "state_dict" in state
+
+
+def test_e5_stages_set_parameters_losses_and_horizon(cfg) -> None:
+    c = cfg("experiment=E5", "budget.epoch_scale=0.05")  # 3 4 2 2 2 1 epochs
+    module: DynamicsModule = build(c.model)
+    schedule = validate(c)
+    assert isinstance(schedule, StageSchedule)
+    assert schedule.epochs == [3, 4, 2, 2, 2, 1]
+    expected = [  # (stage index, trainable groups, loss terms, horizon, gate fixed)
+        (0, {"encoder", "head"}, {"mse"}, 1, True),
+        (1, {"encoder", "head", "gate"}, {"mse"}, 1, False),
+        (2, {"physics", "encoder", "head", "gate"} & set(module.parameter_groups()),
+         {"mse", "deriv"}, 3, False),
+        (3, {"encoder", "head", "gate"}, {"rollout"}, 8, False),
+        (4, {"variance"}, {"nll"}, 1, False),
+        (5, {"encoder", "head", "gate", "variance"}, {"nll", "rollout"}, 8, False),
+    ]
+    starts = [0, 3, 7, 9, 11, 13]
+    for (index, groups, terms, horizon, fixed), epoch in zip(expected, starts):
+        for e in (epoch, epoch + schedule.epochs[index] - 1):
+            assert schedule.apply(module, e) == index
+            assert trainable_groups(module) == groups
+            assert set(module.loss_weights) == terms
+            assert module.horizon == horizon
+            assert module.net.gate_fixed is fixed
+    # lambda trains with the gate, never in the warm-up
+    schedule.apply(module, 0)
+    assert not module.net.log_lambda.requires_grad
+    schedule.apply(module, 3)
+    assert module.net.log_lambda.requires_grad
+
+
+def test_gate_fixed_means_gate_and_lambda_are_one(cfg, tiny_root) -> None:
+    from ustar.data.datamodule import FlightDataModule
+
+    module: DynamicsModule = build(cfg("experiment=E4").model)
+    dm = FlightDataModule(str(tiny_root), batch_size=8)
+    dm.setup()
+    module.net.norm.set(dm.stats)
+    batch = next(iter(dm.val_dataloader()))
+    with torch.no_grad():
+        module.net.log_lambda.fill_(0.5)
+        module.net.gate_fixed = True
+        fixed = module.predict_window(batch)
+        module.net.gate_fixed = False
+        free = module.predict_window(batch)
+    torch.testing.assert_close(fixed.extras["physics"], fixed.extras["physics_raw"])
+    assert not torch.allclose(free.extras["physics"], free.extras["physics_raw"])
+
+
+def test_resumed_run_reapplies_its_stage(cfg, tmp_path: Path) -> None:
+    # six one-epoch stages of two batches; the first run is cut off after three epochs
+    first = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'a'}", "trainer.max_steps=6")
+    run(first)
+    last = tmp_path / "a/checkpoints/last.ckpt"
+    state = torch.load(last, weights_only=True)
+    assert state["global_step"] == 6
+    resumed = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'b'}", f"ckpt_path={last}")
+    run(resumed)
+    final = torch.load(tmp_path / "b/checkpoints/last.ckpt", weights_only=True)
+    assert final["global_step"] == 12
+    (record,) = [v for k, v in final["callbacks"].items() if "StageSchedule" in k]
+    # stages 0-2 ran before the cut, 3-5 after: the resumed run started in stage 3, not 0
+    assert record["applied"] == [0, 1, 2, 3, 4, 5]
+
+
+def test_checkpoint_reloads_with_weights_only_and_predicts_the_same(cfg, tiny_root) -> None:
+    from ustar.data.datamodule import FlightDataModule
+
+    c = cfg("experiment=E5")
+    run(c)
+    path = Path(c.paths.output_dir) / "checkpoints/best.ckpt"
+    loaded = DynamicsModule.load_from_checkpoint(path, weights_only=True, map_location="cpu")
+    reference: DynamicsModule = build(c.model)
+    reference.load_state_dict(torch.load(path, weights_only=True)["state_dict"])
+    assert bool(loaded.net.norm.fitted)
+    dm = FlightDataModule(str(tiny_root), batch_size=8)
+    dm.setup()
+    batch = next(iter(dm.test_dataloader()))
+    loaded.eval(), reference.eval()
+    with torch.no_grad():
+        a, b = loaded.predict_window(batch), reference.predict_window(batch)
+    torch.testing.assert_close(a.mean, b.mean)
+    torch.testing.assert_close(a.std, b.std)
+
+
+def test_one_batch_overfits(cfg, tiny_root) -> None:
+    from ustar.data.datamodule import FlightDataModule
+    from ustar.lit import losses
+
+    torch.manual_seed(0)
+    module: DynamicsModule = build(cfg("experiment=E3").model)
+    dm = FlightDataModule(str(tiny_root), batch_size=32)
+    dm.setup()
+    module.net.norm.set(dm.stats)
+    batch = next(iter(dm.train_dataloader()))
+    opt = torch.optim.Adam(module.parameters(), lr=3e-3)
+
+    def loss() -> torch.Tensor:
+        pred = module.predict_window(batch)
+        return losses.mse(pred.mean, batch.future[:, 0], module.net.norm.delta_std)
+
+    start = float(loss())
+    for _ in range(150):
+        opt.zero_grad()
+        value = loss()
+        value.backward()
+        opt.step()
+    assert float(loss()) < 0.1 * start
+
+
+def test_rollout_training_reduces_the_multistep_loss(cfg, tiny_root) -> None:
+    from ustar.data.datamodule import FlightDataModule
+    from ustar.lit import losses
+    from ustar.models.rollout import rollout
+
+    torch.manual_seed(0)
+    module: DynamicsModule = build(cfg("experiment=E2").model)
+    dm = FlightDataModule(str(tiny_root), batch_size=64, horizon=8)
+    dm.setup()
+    module.net.norm.set(dm.stats)
+    batch = next(iter(dm.train_dataloader()))
+    norm = module.net.norm
+    opt = torch.optim.Adam(module.parameters(), lr=1e-3)
+
+    def loss() -> torch.Tensor:
+        out = rollout(module.net, batch.states, batch.controls, batch.wind, 8)
+        return losses.mse(out["mean"], batch.future, norm.state_std)
+
+    start = float(loss())
+    for _ in range(40):
+        opt.zero_grad()
+        loss().backward()
+        opt.step()
+    assert float(loss()) < 0.5 * start
+
+
+def test_e8_starts_from_e7(cfg, tmp_path: Path) -> None:
+    e7 = cfg("experiment=E7", f"paths.output_dir={tmp_path / 'e7'}")
+    run(e7)
+    with pytest.raises(ConfigError, match="train it first"):
+        validate(cfg("experiment=E8"))
+    with pytest.raises(ConfigError, match="no such checkpoint"):
+        validate(cfg("experiment=E8", f"init_from={tmp_path / 'missing'}"))
+    e8 = cfg("experiment=E8", f"init_from={tmp_path / 'e7'}",
+             f"paths.output_dir={tmp_path / 'e8'}", "schedule.stages.0.horizon=20")
+    module = build(e8.model)
+    from ustar.training import checkpoint_file, load_weights
+
+    load_weights(module, checkpoint_file(tmp_path / "e7", "init_from"))
+    e7_state = torch.load(tmp_path / "e7/checkpoints/last.ckpt", weights_only=True)["state_dict"]
+    for k, v in module.state_dict().items():
+        torch.testing.assert_close(v, e7_state[k])
+    metrics = run(e8)
+    assert metrics["test/one_step_rmse"] > 0
+
+
+def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None:
+    run(cfg("experiment=E2", f"paths.output_dir={tmp_path / 'e2'}"))
+    with pytest.raises(ConfigError, match="does not match"):
+        run(cfg("experiment=E8", f"init_from={tmp_path / 'e2'}",
+                "schedule.stages.0.horizon=20", f"paths.output_dir={tmp_path / 'e8'}"))
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("model.net.encoder.name=lstm", "is not known"),
+    ("trainer.max_epochs=99", "add up to 100 epochs"),
+    ("schedule.stages.1.horizon=500", "exceeds|needs"),
+    ("schedule.stages.0.train=[wings]", "unknown parameter group"),
+    ("schedule.stages.0.epochs=0", "must be >= 1"),
+])
+def test_config_errors_are_caught_before_training(cfg, override: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg("experiment=E2", override))
+
+
+def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
+    from tests.conftest import TINY_DATASET
+
+    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "experiment=E1", "seed=1,2",
+           f"data.root={tiny_root}", *[f"data.generator.{o}" for o in TINY_DATASET],
+           "budget=smoke", "eval=false", f"paths.log_dir={tmp_path}",
+           "trainer.enable_progress_bar=false"]
+    subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300)
+    folders = sorted(p.parent for p in tmp_path.glob("multirun/*/*/metrics.json"))
+    assert [f.name for f in folders] == ["experiment=E1,seed=1", "experiment=E1,seed=2"]
