@@ -207,3 +207,23 @@ def test_bad_inputs_raise_clear_errors():
         RMSE().update(m[:, :6], y[:, :6])
     with pytest.raises(ValueError, match="one name per channel"):
         RMSE(per_channel=True, channel_names=["u"])
+
+
+@pytest.mark.parametrize("name", sorted(_classes()))
+def test_process_sync_equals_one_pass(name):
+    """A simulated two-process all-gather + sum reduction gives the one-pass value."""
+    make, args = _classes()[name]
+    m, s, y = _data(n=500, scale=0.8)
+    one = make()
+    one.update(**args(m, s, y))
+    a, b = make(), make()
+    a.update(**args(m[:123], s[:123], y[:123]))
+    b.update(**args(m[123:], s[123:], y[123:]))
+    state_names = list(a._defaults)
+    other = iter([getattr(b, k).clone() for k in state_names])
+
+    def gather(tensor, group=None):  # what rank 0 receives: its own state and rank 1's
+        return [tensor, next(other)]
+
+    a.sync(dist_sync_fn=gather, distributed_available=lambda: True)
+    torch.testing.assert_close(a.compute(), one.compute(), rtol=1e-12, atol=0)

@@ -13,11 +13,12 @@ from ustar.training import make_datamodule
 from ustar.types import STATE_DIM
 from ustar.utils.build import build
 
-EXPERIMENTS = sorted(p.stem for p in (Path(__file__).parents[1] / "conf/experiment").glob("E*.yaml"))
+CONF = Path(__file__).parents[1] / "conf"
+EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("E*.yaml"))
 
 
 @pytest.fixture(scope="module")
-def tiny_batch(tiny_root: Path):  # noqa: ANN201
+def tiny_batch(tiny_root: Path):
     """A batch of real windows (horizon 8) and the fitted statistics."""
     dm = FlightDataModule(str(tiny_root), history=50, horizon=8, batch_size=16)
     dm.setup()
@@ -25,7 +26,7 @@ def tiny_batch(tiny_root: Path):  # noqa: ANN201
 
 
 def test_there_are_eight_experiments() -> None:
-    assert EXPERIMENTS == [f"E{i}" for i in range(1, 9)]
+    assert [f"E{i}" for i in range(1, 9)] == EXPERIMENTS
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -71,7 +72,7 @@ def test_rollout_buffer_and_autograd_paths_agree(cfg, tiny_batch) -> None:
 
 
 def test_rollout_needs_enough_controls(cfg, tiny_batch) -> None:
-    batch, stats = tiny_batch
+    batch, _ = tiny_batch
     module = build(cfg("experiment=E2").model)
     with pytest.raises(ValueError, match="needs 58 control"):
         rollout(module.net, batch.states, batch.controls[:, :50], batch.wind, 9)
