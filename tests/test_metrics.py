@@ -219,11 +219,11 @@ def test_process_sync_equals_one_pass(name):
     a, b = make(), make()
     a.update(**args(m[:123], s[:123], y[:123]))
     b.update(**args(m[123:], s[123:], y[123:]))
-    state_names = list(a._defaults)
+    state_names = list(a._reductions)  # the order _sync_dist gathers them in
     other = iter([getattr(b, k).clone() for k in state_names])
 
     def gather(tensor, group=None):  # what rank 0 receives: its own state and rank 1's
         return [tensor, next(other)]
 
-    a.sync(dist_sync_fn=gather, distributed_available=lambda: True)
+    a._sync_dist(dist_sync_fn=gather)  # the gather + dist_reduce_fx step of Metric.sync
     torch.testing.assert_close(a.compute(), one.compute(), rtol=1e-12, atol=0)
