@@ -10,7 +10,6 @@ enough, and record every decision in the manifest. Nothing here looks at a model
 
 from __future__ import annotations
 
-import mmap
 import os
 import struct
 from collections.abc import Mapping, Sequence
@@ -189,13 +188,20 @@ def scan_structure(path: Path) -> dict[str, Any]:
     if size < HEADER_SIZE:
         raise ConversionError(f"{path}: {size} bytes, shorter than the 16-byte ULog header "
                               "(truncated or not a ULog file)")
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        if mm[:7] != MAGIC:
+    block = 1 << 22  # read in 4 MiB blocks: memory stays flat for 170 MB logs
+    unpack = struct.Struct("<H").unpack_from
+    with open(path, "rb") as fh:
+        if fh.read(len(MAGIC)) != MAGIC:
             raise ConversionError(f"{path}: no ULog magic bytes; not a PX4 .ulg file")
-        pos, n, unpack = HEADER_SIZE, 0, struct.Struct("<H").unpack_from
+        pos, n = HEADER_SIZE, 0  # pos: absolute offset of the next message header
         while pos + 3 <= size:
-            pos += 3 + unpack(mm, pos)[0]
-            n += 1
+            fh.seek(pos)
+            buf = fh.read(block)
+            off = 0
+            while off + 3 <= len(buf):
+                off += 3 + unpack(buf, off)[0]
+                n += 1
+            pos += off
     return {"messages": n, "truncated": pos != size,
             "truncated_bytes": int(max(0, pos - size)) if pos > size else int(size - pos)}
 
