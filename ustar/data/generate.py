@@ -1,0 +1,317 @@
+"""Generate the JSBSim c172x dataset (SPEC §1): the Hydra app and its Python API.
+
+    python -m ustar.data.generate root=DIR seed=S workers=N episode_s=4 subsets.test.count=2
+
+The dataset definition is ``conf/dataset/c172x.yaml`` (top level of ``conf/generate.yaml``).
+A folder holds ``manifest.json`` and ``<subset>/episode_<id>.parquet``; rerunning fills in
+what is missing and refuses a folder made with a different definition. The DataModule calls
+`ensure_dataset(cfg.data.generator, root)`.
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing as mp
+import os
+import re
+import sys
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig, OmegaConf
+
+from ustar.data.episodes import (
+    FORMAT,
+    MANIFEST,
+    Dataset,
+    DatasetError,
+    Episode,
+    atomic_write_json,
+    episode_file,
+    load_dataset,
+    read_manifest,
+    sha256_file,
+    write_episode,
+)
+from ustar.data.generation import sim
+from ustar.data.generation.validate import validate_spec
+from ustar.types import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+APP_KEYS = ("root", "workers", "progress", "hydra")  # generate.yaml keys that are not data
+
+
+# --------------------------------------------------------------------------- config
+def compose_dataset_config(overrides: Sequence[str] = ()) -> DictConfig:
+    """The dataset definition (conf/dataset/c172x.yaml) with Hydra overrides applied.
+
+    Works inside a running Hydra app too: the global Hydra state is set aside and restored.
+
+    Args:
+        overrides: e.g. ``["episode_s=4", "subsets.train.count=2"]``.
+    """
+    gh = GlobalHydra.instance()
+    saved = gh.hydra if gh.is_initialized() else None
+    gh.clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("generate", overrides=list(overrides))
+    finally:
+        gh.clear()
+        if saved is not None:
+            gh.initialize(saved)
+    with_flags = OmegaConf.to_container(cfg, resolve=False)
+    for key in APP_KEYS:
+        with_flags.pop(key, None)
+    return OmegaConf.create(with_flags)
+
+
+def to_spec(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
+    """Plain resolved dict of a dataset definition (app keys like `root` dropped)."""
+    if isinstance(cfg, DictConfig):
+        spec = OmegaConf.to_container(cfg, resolve=True)
+    else:
+        spec = copy.deepcopy(dict(cfg))
+    for key in APP_KEYS:
+        spec.pop(key, None)
+    return spec
+
+
+def validate_dataset_config(cfg: DictConfig | dict[str, Any]) -> None:
+    """Check every configured constant and range; ValueError names key, value and range."""
+    validate_spec(to_spec(cfg))
+
+
+def _diff(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """Dotted keys where two nested dicts differ."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = list(dict.fromkeys([*old, *new]))
+        return [d for k in keys for d in _diff(old.get(k, "<absent>"), new.get(k, "<absent>"),
+                                               f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix[:-1]}: {old!r} -> {new!r}"]
+
+
+def _hydra_value(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_hydra_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ",".join(f"{k}:{_hydra_value(x)}" for k, x in v.items()) + "}"
+    s = str(v)
+    return s if re.fullmatch(r"[A-Za-z_/][\w\-./]*", s) and s not in ("null", "true", "false") \
+        else "'" + s.replace("'", "\\'") + "'"
+
+
+def overrides_from_default(spec: dict[str, Any]) -> list[str]:
+    """Hydra overrides that turn the default definition into `spec`."""
+    default = to_spec(compose_dataset_config())
+    out: list[str] = []
+
+    def walk(a: Any, b: Any, key: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in a:
+                if k not in b:
+                    out.append(f"~{key}{k}")
+            for k in b:
+                if k not in a:
+                    out.append(f"+{key}{k}={_hydra_value(b[k])}")
+                else:
+                    walk(a[k], b[k], f"{key}{k}.")
+        elif a != b:
+            out.append(f"{key[:-1]}={_hydra_value(b)}")
+
+    walk(default, spec, "")
+    return out
+
+
+def regenerate_command(spec: dict[str, Any], root: str | os.PathLike[str]) -> str:
+    """The exact command line that (re)generates this dataset in `root`."""
+    root_arg = f"root={_hydra_value(str(Path(root).resolve()))}"
+    parts = ["python", "-m", "ustar.data.generate", root_arg]
+    return " ".join(parts + [f"'{o}'" if re.search(r"[\[\]{}~ ,'*]", o) else o
+                             for o in overrides_from_default(spec)])
+
+
+# --------------------------------------------------------------------------- episodes
+def _episode(spec: dict[str, Any], episode_id: int) -> Episode:
+    cols, params = sim.simulate_episode(spec, episode_id)
+    main = {"t", *STATE_NAMES, *CONTROL_NAMES, *WIND_NAMES}
+    return Episode(
+        id=episode_id, subset=params["subset"], t=cols["t"],
+        states=np.stack([cols[n] for n in STATE_NAMES], axis=1),
+        controls=np.stack([cols[n] for n in CONTROL_NAMES], axis=1),
+        wind=np.stack([cols[n] for n in WIND_NAMES], axis=1),
+        extra={k: v for k, v in cols.items() if k not in main},
+        params=params)
+
+
+def generate_episode(cfg: DictConfig | dict[str, Any], episode_id: int) -> Episode:
+    """One episode alone, identical to the same episode of a full run."""
+    spec = to_spec(cfg)
+    validate_spec(spec)
+    return _episode(spec, episode_id)
+
+
+def _work(job: tuple[dict[str, Any], int, str]) -> tuple[int, str, dict[str, Any]]:
+    """Worker: simulate one episode and write its file; returns (id, sha256, params)."""
+    spec, episode_id, path = job
+    ep = _episode(spec, episode_id)
+    return episode_id, write_episode(path, ep), ep.params
+
+
+def _versions() -> dict[str, str]:
+    import jsbsim
+
+    try:
+        ours = metadata.version("ustar")
+    except metadata.PackageNotFoundError:
+        ours = "unknown"
+    return {"generator": f"ustar.data.generate {ours}", "jsbsim": str(jsbsim.__version__)}
+
+
+def _fresh_manifest(spec: dict[str, Any], root: Path) -> dict[str, Any]:
+    episodes = []
+    for name, sub in spec["subsets"].items():
+        for i in range(sub["first_id"], sub["first_id"] + sub["count"]):
+            episodes.append({"id": i, "subset": name, "file": episode_file(name, i),
+                             "sha256": None, "params": None})
+    return {"format": FORMAT, **_versions(), "seed": spec["seed"], "config": spec,
+            "subsets": {n: {"first_id": s["first_id"], "count": s["count"]}
+                        for n, s in spec["subsets"].items()},
+            "episodes": sorted(episodes, key=lambda e: e["id"]),
+            "regenerate": regenerate_command(spec, root)}
+
+
+def _workers(workers: int | None) -> int:
+    if workers is None:
+        if hasattr(os, "sched_getaffinity"):
+            return len(os.sched_getaffinity(0))
+        return os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers={workers!r}: not a positive integer; allowed: null or >= 1")
+    return workers
+
+
+def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[str],
+                     workers: int | None = 1, progress: bool = True) -> Path:
+    """Generate the missing episodes of a dataset folder.
+
+    Args:
+        cfg: the dataset definition (the contents of conf/dataset/c172x.yaml).
+        root: dataset folder (created if missing).
+        workers: processes (None: all cores); the bytes do not depend on it.
+        progress: show a progress bar.
+
+    Returns:
+        root.
+
+    Raises:
+        ValueError: invalid definition (before any simulation).
+        DatasetError: the folder was made with a different definition.
+        sim.GenerationError: an episode failed (the others stay written and recorded).
+    """
+    spec = to_spec(cfg)
+    validate_spec(spec)
+    root = Path(root)
+    n_workers = _workers(workers)
+    if (root / MANIFEST).exists():
+        manifest = read_manifest(root)
+        diffs = _diff(manifest.get("config"), spec)
+        if diffs:
+            listing = "\n  ".join(diffs)
+            raise DatasetError(
+                f"{root} was generated with a different dataset config; differing keys "
+                f"(folder -> requested):\n  {listing}\nUse another root, delete the folder, or "
+                f"regenerate it with its own config: {manifest.get('regenerate')}")
+        manifest["regenerate"] = regenerate_command(spec, root)
+    else:
+        manifest = _fresh_manifest(spec, root)
+    root.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(root / MANIFEST, manifest)
+
+    todo = []
+    for entry in manifest["episodes"]:
+        path = root / entry["file"]
+        if entry["sha256"] and path.is_file() and sha256_file(path) == entry["sha256"]:
+            continue
+        entry["sha256"] = entry["params"] = None
+        todo.append((spec, entry["id"], str(path)))
+    by_id = {e["id"]: e for e in manifest["episodes"]}
+    if not todo:
+        return root
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), desc=f"generating {root.name}", unit="ep", disable=not progress)
+    pool = mp.get_context("fork").Pool(min(n_workers, len(todo))) if n_workers > 1 else None
+    results = pool.imap_unordered(_work, todo) if pool else map(_work, todo)
+    try:
+        for episode_id, digest, params in results:
+            by_id[episode_id].update(sha256=digest, params=params)
+            atomic_write_json(root / MANIFEST, manifest)
+            bar.update(1)
+    finally:
+        bar.close()
+        if pool:
+            pool.terminate()
+            pool.join()
+        atomic_write_json(root / MANIFEST, manifest)
+    return root
+
+
+def ensure_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[str],
+                   workers: int | None = None, progress: bool = True,
+                   subsets: Sequence[str] | None = None) -> Dataset:
+    """Generate what is missing, then load the dataset verified (checksums included)."""
+    generate_dataset(cfg, root, workers=workers, progress=progress)
+    return load_dataset(root, subsets, verify=True)
+
+
+def summary(root: str | os.PathLike[str]) -> list[str]:
+    """One line per subset: episodes, ids, transitions, airspeed and profile counts."""
+    manifest = read_manifest(root)
+    lines = []
+    for name, sub in sorted(manifest["subsets"].items(), key=lambda kv: kv[1]["first_id"]):
+        eps = [e for e in manifest["episodes"] if e["subset"] == name and e["params"]]
+        first, count = sub["first_id"], sub["count"]
+        if not eps:
+            lines.append(f"{name:<10} 0/{count} episodes")
+            continue
+        kt = [e["params"]["airspeed_kt"] for e in eps]
+        prof: dict[str, int] = {}
+        for e in eps:
+            prof[e["params"]["profile"]["name"]] = prof.get(e["params"]["profile"]["name"], 0) + 1
+        steps = round(manifest["config"]["episode_s"] / manifest["config"]["dt"])
+        delays = sorted({e["params"]["delay_steps"] for e in eps})
+        lines.append(f"{name:<10} {len(eps)}/{count} episodes (ids {first}-{first + count - 1}), "
+                     f"{len(eps) * steps} transitions, airspeed {min(kt):.1f}-{max(kt):.1f} kt, "
+                     f"delay {delays[0]}-{delays[-1]} steps, profiles {prof}")
+    return lines
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="generate")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point: generate, then print the folder and one line per subset."""
+    try:
+        root = generate_dataset(cfg, cfg.root, workers=cfg.workers, progress=cfg.progress)
+    except (ValueError, DatasetError, sim.GenerationError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(f"dataset: {Path(root).resolve()}")
+    for line in summary(root):
+        print(f"  {line}")
+
+
+if __name__ == "__main__":
+    main()
