@@ -169,24 +169,15 @@ def test_round_trip_synthetic(tmp_path: Path, cfg: DictConfig, episode: Episode)
     assert_round_trip(manifest, tmp_path / "out", episode, cfg)
 
 
-def _generator():  # the JSBSim generator, wherever its module lands
-    for mod in ("ustar.data.generate", "ustar.data.generation.generate"):
-        try:
-            m = __import__(mod, fromlist=["generate_episode"])
-        except ImportError:
-            continue
-        if hasattr(m, "generate_episode") and hasattr(m, "compose_dataset_config"):
-            return m
-    return None
-
-
 @pytest.mark.jsbsim
-@pytest.mark.skipif(_generator() is None, reason="JSBSim generator not available yet")
-def test_round_trip_jsbsim(tmp_path: Path, cfg: DictConfig) -> None:
-    gen = _generator()
-    ep = gen.generate_episode(gen.compose_dataset_config(["episode_s=20"]), 0)
+@pytest.mark.parametrize("episode_id", [0, 7])
+def test_round_trip_jsbsim(tmp_path: Path, cfg: DictConfig, episode_id: int) -> None:
+    from ustar.data.generate import compose_dataset_config, generate_episode
+
+    ep = generate_episode(compose_dataset_config(["episode_s=20"]), episode_id)
     manifest = one_log(tmp_path, episode_topics(ep, cfg), "min_segment_s=10")
     assert_round_trip(manifest, tmp_path / "out", ep, cfg)
+    assert 0.0 <= load_dataset(tmp_path / "out").episodes("px4")[0].states[0, 8] < 2 * np.pi
 
 
 # -- mapping --------------------------------------------------------------------------------

@@ -516,7 +516,8 @@ def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -
             continue
         sl = slice(a, b)
         eul = euler[sl].copy()
-        eul[:, 2] = np.unwrap(eul[:, 2])
+        # Unwrapped, starting in [0, 2 pi) like the simulator's heading (SPEC §1.2).
+        eul[:, 2] = np.unwrap(eul[:, 2]) + 2 * np.pi * (eul[0, 2] < 0)
         if cfg.position == "integrated":
             dt = np.diff(grid[sl]).astype(np.float64)[:, None] * 1e-6
             p = np.concatenate([np.zeros((1, 3)),
