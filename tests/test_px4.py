@@ -417,3 +417,16 @@ def test_command_line(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None
     assert OmegaConf.create(manifest["config"]).rate_hz == cfg.rate_hz
     res = convert_log(tmp_path / "in" / "f.ulg", cfg, "f.ulg")
     assert res.record["sha256"] == manifest["sources"][0]["sha256"]
+
+
+def test_topic_without_expected_field_is_excluded(tmp_path: Path, cfg: DictConfig,
+                                                  episode: Episode) -> None:
+    log = episode_topics(episode, cfg)
+    wind = log.topics["airspeed_wind"]
+    fields = [f for f in log.formats["airspeed_wind"] if f[1] != "windspeed_east"]
+    log.formats["airspeed_wind"] = fields
+    names = [n for _, n in fields if not n.startswith("_padding")]
+    log.topics["airspeed_wind"] = {m: np.ascontiguousarray(r[names]) for m, r in wind.items()}
+    src = one_log(tmp_path, log)["sources"][0]
+    assert src["status"] == "excluded"
+    assert "a.ulg: unexpected log content" in src["reason"] and "windspeed_east" in src["reason"]

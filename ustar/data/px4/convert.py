@@ -415,6 +415,10 @@ def convert_log(path: Path, cfg: DictConfig, name: str) -> LogResult:
         record["reason"] = str(err)
     except OSError as err:
         record["reason"] = f"{path}: cannot read ({err})"
+    except (KeyError, ValueError, IndexError) as err:
+        # e.g. a topic logged with an older PX4 message definition that lacks a field
+        record["reason"] = (f"{path}: unexpected log content ({type(err).__name__}: {err}); "
+                            "check the topic fields against conf/px4.yaml")
     return result
 
 
