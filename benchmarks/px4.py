@@ -71,16 +71,26 @@ def main() -> None:
     ap.add_argument("--filler-mb", type=float, default=150.0)
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--convert-only", nargs=2, type=Path, metavar=("LOG", "ROOT"))
+    ap.add_argument("--make-only", type=Path, metavar="LOG")
     args = ap.parse_args()
     if args.convert_only:
         convert_only(*args.convert_only)
         return
+    if args.make_only:
+        t0 = time.perf_counter()
+        flight_s = make_log(args.make_only, args.minutes, args.filler_mb)
+        print(json.dumps({"flight_s": flight_s, "write_s": time.perf_counter() - t0}))
+        return
     work = args.work or Path(tempfile.mkdtemp(prefix="px4bench_"))
     work.mkdir(parents=True, exist_ok=True)
     log = work / "bench.ulg"
-    t0 = time.perf_counter()
-    flight_s = make_log(log, args.minutes, args.filler_mb)
-    write_s = time.perf_counter() - t0
+    # Both steps in fresh processes: Linux keeps a process's peak RSS across fork + exec,
+    # so a parent that had held the fixture arrays would inflate the converter's number.
+    made = subprocess.run([sys.executable, __file__, "--make-only", str(log), "--minutes",
+                           str(args.minutes), "--filler-mb", str(args.filler_mb)],
+                          capture_output=True, text=True, check=True)
+    info = json.loads(made.stdout.strip().splitlines()[-1])
+    flight_s, write_s = info["flight_s"], info["write_s"]
     out = subprocess.run([sys.executable, __file__, "--convert-only", str(log),
                           str(work / "out")], capture_output=True, text=True, check=True)
     res = json.loads(out.stdout.strip().splitlines()[-1])
