@@ -63,9 +63,11 @@ def compose_dataset_config(overrides: Sequence[str] = ()) -> DictConfig:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = compose("generate", overrides=list(overrides))
     finally:
-        gh.clear()
+        # the context manager may swap the singleton itself: restore on the current one
+        now = GlobalHydra.instance()
+        now.clear()
         if saved is not None:
-            gh.initialize(saved)
+            now.initialize(saved)
     with_flags = OmegaConf.to_container(cfg, resolve=False)
     for key in APP_KEYS:
         with_flags.pop(key, None)

@@ -27,7 +27,7 @@ class MassReference:
     cg0_in: np.ndarray           # nominal CG, structural frame [in]
     J0: np.ndarray               # nominal inertia tensor about cg0, body axes [slug ft^2]
     mass_fixed: float            # empty airframe [slug]
-    J_fixed: np.ndarray          # empty airframe inertia about cg0 [slug ft^2]
+    J_fixed: np.ndarray          # empty airframe (+ tanks' local) inertia about cg0 [slug ft^2]
     delta_fixed: np.ndarray      # empty-airframe CG relative to cg0, body axes [ft]
     tank_mass: float             # fuel in both tanks (kept) [slug]
     lbs_per_slug: float          # weight/mass ratio JSBSim uses
@@ -72,6 +72,9 @@ def measure_reference(fdm: object) -> MassReference:
     cg0 = cg_in(fdm)
     J0 = inertia_tensor(fdm)
     tank_lbs = sum(fdm[f"propulsion/tank[{i}]/contents-lbs"] for i in range(N_TANKS))
+    # the tanks' own (local) inertia moves with them and stays, since their contents stay
+    J_tanks = sum(np.diag([fdm[f"propulsion/tank[{i}]/local-i{a}{a}-slug_ft2"] for a in "xyz"])
+                  for i in range(N_TANKS))
     for i in range(N_POINTMASSES):
         fdm[f"inertia/pointmass-weight-lbs[{i}]"] = 0.0
     for i in range(N_TANKS):
@@ -80,7 +83,8 @@ def measure_reference(fdm: object) -> MassReference:
     mass_f = fdm["inertia/mass-slugs"]
     delta = structural_to_body_ft(cg_in(fdm), cg0)
     # parallel-axis shift of the empty airframe's inertia from its own CG to cg0
-    J_f = inertia_tensor(fdm) + mass_f * (delta @ delta * np.eye(3) - np.outer(delta, delta))
+    J_f = inertia_tensor(fdm) + mass_f * (delta @ delta * np.eye(3) - np.outer(delta, delta)) \
+        + J_tanks
     return MassReference(mass0, cg0, J0, mass_f, J_f, delta, tank_lbs / lbs_per_slug,
                          lbs_per_slug)
 

@@ -235,14 +235,17 @@ def _backlash(fdm: Any, spec: dict[str, Any], applied: np.ndarray,
 
 
 def simulate_episode(spec: dict[str, Any], episode_id: int,
-                     overrides: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray],
-                                                                      dict[str, Any]]:
+                     overrides: dict[str, Any] | None = None,
+                     extra_reads: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray],
+                                                                 dict[str, Any]]:
     """Generate one episode.
 
     Args:
         spec: the resolved dataset definition (plain dict).
         episode_id: global episode id (selects subset and random stream).
         overrides: replace sampled parameters (tests: e.g. {"delay_steps": 5}).
+        extra_reads: further JSBSim properties to record each sample, returned raw as
+            ``jsbsim:<name>`` (diagnostics; never written to a dataset).
 
     Returns:
         columns: every column of ustar.data.episodes.COLUMNS, (T,) each, SI units.
@@ -277,10 +280,10 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
                    float(params["wind_tau_s"]), dt, T, rngs["wind"])
 
     pm = fdm.get_property_manager()
-    getters = [pm.get_node(p).get_double_value for p in READ]
+    getters = [pm.get_node(p).get_double_value for p in (*READ, *extra_reads)]
     setters = [pm.get_node(p).set_double_value for p in (*WRITE_CONTROLS, *WRITE_WIND)]
     set_rho = pm.get_node(DENSITY, True).set_double_value
-    get_p, get_t = getters[-2], getters[-1]
+    get_p, get_t = getters[len(READ) - 2], getters[len(READ) - 1]
     inputs = np.concatenate([written, wind / FT], axis=1).tolist()
     rows = []
     run = fdm.run
@@ -313,5 +316,7 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
     obs, avail = noise.observe(states, spec, float(params["noise_multiplier"]), rngs["noise"])
     cols.update({f"obs_{n}": obs[:, i] for i, n in enumerate(STATE_NAMES)})
     cols["obs_available"] = avail
+    for i, name in enumerate(extra_reads):
+        cols[f"jsbsim:{name}"] = raw[:, len(READ) + i]
     envelope.check(spec, params, states, wind)
     return cols, params
