@@ -241,6 +241,27 @@ def test_thrust_constants_reproduce_jsbsim_propeller(prior: C172Prior, tmp_path:
         assert float(fm["thrust_moment"][0]) == pytest.approx(torque, abs=30.0)
 
 
+@pytest.mark.jsbsim
+def test_surface_map_matches_the_c172x_flight_controls(prior: C172Prior, tmp_path: Path) -> None:
+    # The actuators have backlash: a surface approached from above rests at input + w/2,
+    # from below at input - w/2. The mean of both approaches is the backlash-free map.
+    fdm = _trimmed(100.0, tmp=tmp_path)
+    fdm["fcs/pitch-trim-cmd-norm"] = 0.0
+    for cmd in (-0.6, -0.15, 0.15, 0.6):
+        reached = []
+        for start in (cmd - 0.3, cmd + 0.3):
+            for value in (start, cmd):
+                fdm["fcs/elevator-cmd-norm"] = value
+                fdm["fcs/aileron-cmd-norm"] = value
+                fdm["fcs/rudder-cmd-norm"] = value
+                for _ in range(25):  # 0.5 s: the 1/60 s elevator lag and the rate limit settle
+                    fdm.run()
+            reached.append([fdm["fcs/elevator-pos-rad"], fdm["fcs/effective-aileron-pos"],
+                            fdm["fcs/rudder-pos-rad"]])
+        want = prior.surfaces(_t([cmd, cmd, cmd, 0.7])).numpy()
+        np.testing.assert_allclose(np.mean(reached, axis=0), want, atol=1e-4)
+
+
 # --------------------------------------------------------------------------- real flight
 def _derivative_agreement(prior: C172Prior, flight: dict[str, np.ndarray],
                           controls: str) -> tuple[np.ndarray, np.ndarray]:
