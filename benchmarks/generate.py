@@ -1,0 +1,52 @@
+"""Time the full default dataset with 1 and all workers, against a bare JSBSim run() loop.
+
+    python benchmarks/generate.py [overrides...]     e.g. episode_s=10
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+
+from ustar.data.generate import compose_dataset_config, generate_dataset, to_spec
+from ustar.data.generation import sim
+
+
+def bare_loop(spec: dict, episodes: int) -> float:
+    """Seconds for `episodes` x (T-1) bare fdm.run() calls after one trim (no I/O, no reads)."""
+    fdm = sim.new_fdm(spec)
+    with sim.quiet():
+        fdm["ic/vt-kts"] = 100.0
+        fdm["ic/h-sl-ft"] = spec["trim"]["altitude_m"] / sim.FT
+        fdm.run_ic()
+        fdm["propulsion/set-running"] = -1
+        fdm["simulation/do_simple_trim"] = 1
+    steps = sim.n_samples(spec) - 1
+    t0 = time.perf_counter()
+    for _ in range(episodes * steps):
+        fdm.run()
+    return time.perf_counter() - t0
+
+
+def main(overrides: list[str]) -> None:
+    cfg = compose_dataset_config(overrides)
+    spec = to_spec(cfg)
+    n_eps = sum(s["count"] for s in spec["subsets"].values())
+    steps = n_eps * (sim.n_samples(spec) - 1)
+    bare = bare_loop(spec, n_eps)
+    cores = len(os.sched_getaffinity(0))
+    print(f"{n_eps} episodes, {steps} steps; bare run() loop: {bare:.2f} s "
+          f"({steps / bare:,.0f} steps/s)")
+    for workers in (1, cores):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            generate_dataset(cfg, tmp, workers=workers, progress=False)
+            wall = time.perf_counter() - t0
+        print(f"generator, {workers} worker(s): {wall:.2f} s ({steps / wall:,.0f} steps/s), "
+              f"{wall / bare:.2f}x the bare loop's time")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
