@@ -456,3 +456,18 @@ def test_trainable_makes_coefficients_parameters() -> None:
         assert grad[name] != 0, name
     assert float(learn.coefficient_dict()["Cm_alpha"].detach()) == pytest.approx(-1.8)
 
+
+
+def test_density_model_isa_and_optional_altitude_dependence() -> None:
+    fixed = _build().double()
+    assert float(fixed.nominal_density) == pytest.approx(1.111668, abs=5e-5)  # JSBSim, 1000 m
+    varying = _build(density_follows_pos_d=True).double()
+    x = _t([51.4, 0.0, 0.95, 0, 0, 0, 0, 0.018, 0.0, 0, 0, 0])
+    higher = x.clone()
+    higher[11] = -500.0  # 500 m above the start
+    assert float(varying.density(x)) == pytest.approx(float(fixed.nominal_density), rel=1e-9)
+    assert float(varying.density(higher)) == pytest.approx(1.05807, abs=1e-4)  # ISA 1500 m
+    c, w = _t([0.2, -0.08, 0.0, 0.75]), torch.zeros(3, dtype=F64)
+    # thinner air: less lift, so the aircraft sinks (w_dot > 0) relative to sea-level density
+    assert float(varying(higher, c, w)[2]) > float(varying(x, c, w)[2]) + 0.3
+    assert torch.equal(fixed(higher, c, w)[:9], fixed(x, c, w)[:9])  # default: invariant

@@ -28,7 +28,10 @@ def isa_density(
     Returns:
         Density [kg/m^3], same shape as `altitude_m`.
     """
-    h = altitude_m if isinstance(altitude_m, Tensor) else torch.tensor(float(altitude_m))
+    if isinstance(altitude_m, Tensor):
+        h = altitude_m
+    else:
+        h = torch.tensor(float(altitude_m), dtype=torch.float64)
     theta = 1.0 - lapse_rate_K_per_m * h / sea_level_temperature_K
     exponent = gravity_mps2 / (gas_constant_J_per_kgK * lapse_rate_K_per_m) - 1.0
     return sea_level_density_kgm3 * theta.clamp_min(1e-3) ** exponent

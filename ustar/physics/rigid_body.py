@@ -85,7 +85,6 @@ class C172Prior(nn.Module):
     inertia_inv: Tensor
     aero_rp_offset: Tensor
     thrust_offset: Tensor
-    nominal_density: Tensor
     coefficients: Tensor
 
     def __init__(
@@ -176,10 +175,8 @@ class C172Prior(nn.Module):
         self.register_buffer("inertia_inv", torch.linalg.inv(inertia).to(dtype))
         self.register_buffer("aero_rp_offset", torch.tensor(list(aero_rp_offset_m), dtype=dtype))
         self.register_buffer("thrust_offset", torch.tensor(list(thrust_offset_m), dtype=dtype))
-        self.register_buffer(
-            "nominal_density",
-            torch.tensor(float(isa_density(self.density_altitude_m, **self.isa)), dtype=dtype),
-        )
+        #: ISA density at `density_altitude_m` [kg/m^3] (a float, exact in any dtype).
+        self.nominal_density = float(isa_density(self.density_altitude_m, **self.isa))
         values = torch.tensor([float(coefficients[n]) for n in COEFFICIENT_NAMES], dtype=dtype)
         self.trainable = bool(trainable)
         if self.trainable:
@@ -196,7 +193,7 @@ class C172Prior(nn.Module):
         """Air density [kg/m^3] for each state; shape (...,)."""
         if self.density_follows_pos_d:
             return isa_density(self.density_altitude_m - state[..., 11], **self.isa).to(state)
-        return self.nominal_density.expand(state.shape[:-1])
+        return state.new_full(state.shape[:-1], self.nominal_density)
 
     def thrust(self, throttle: Tensor, airspeed: Tensor, density: Tensor) -> Tensor:
         """Steady propeller thrust ``(rho/rho_ref)(T0 + T1 t + T2 t^2 + Tv V)`` [N].
