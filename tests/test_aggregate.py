@@ -1,0 +1,270 @@
+"""Seed aggregation (SPEC §4 "Seeds"): a fake multirun with known numbers, checked
+against scipy.stats directly."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+from scipy import stats
+
+from ustar.eval.aggregate import (
+    CSV_COLUMNS,
+    DEFAULT_METRICS,
+    AggregateError,
+    aggregate,
+    find_runs,
+)
+
+SEEDS = (42, 142, 242)
+# {metric: {variant: values at SEEDS}}; winners per seed are chosen to be unambiguous
+DATA = {
+    "test/one_step_rmse": {"E2": [0.0056, 0.0057, 0.0055], "E3": [0.0058, 0.0054, 0.0059],
+                           "E5": [0.0055, 0.0056, 0.0054]},
+    "test/rollout_pos_rmse_m": {"E2": [25.7, 20.0, 30.0], "E3": [20.8, 22.0, 18.0],
+                                "E5": [18.8, 21.0, 19.0]},
+    "test/rollout_rmse@20s": {"E2": [3.55, 2.0, 2.5], "E3": [2.64, 3.0, 2.4],
+                              "E5": [3.546, 2.8, 2.6]},
+    "cost/one_step_ms_b256": {"E2": [0.040, 0.041, 0.039], "E3": [0.030, 0.031, 0.033],
+                              "E5": [0.0266, 0.027, 0.028]},
+}
+PICP_E5 = [1.0, 0.98, 0.97]  # only the probabilistic model reports coverage
+BEST = {  # expected best variant per seed (lowest value)
+    "test/one_step_rmse": {42: "E5", 142: "E3", 242: "E5"},
+    "test/rollout_pos_rmse_m": {42: "E5", 142: "E2", 242: "E3"},
+    "test/rollout_rmse@20s": {42: "E3", 142: "E2", 242: "E3"},
+    "cost/one_step_ms_b256": {42: "E5", 142: "E5", 242: "E5"},
+}
+
+
+def write_run(folder: Path, variant: str, seed: int, metrics: dict | None) -> Path:
+    """A run folder as train.py + eval.py leave it (with Hydra's .hydra copy)."""
+    folder.mkdir(parents=True)
+    config = f"name: {variant}\nseed: {seed}\nmodel:\n  lr: 0.001\n"
+    (folder / "config.yaml").write_text(config)
+    (folder / ".hydra").mkdir()
+    (folder / ".hydra" / "config.yaml").write_text(config)
+    (folder / "metrics.json").write_text(json.dumps({"test/one_step_rmse": 9.9}))  # training's
+    if metrics is not None:
+        (folder / "eval").mkdir()
+        (folder / "eval" / "metrics.json").write_text(json.dumps(metrics))
+    return folder
+
+
+def run_metrics(variant: str, i: int) -> dict:
+    m: dict = {k: DATA[k][variant][i] for k in DATA}
+    m["ood_wind/one_step_rmse"] = 0.01
+    m["run/name"] = variant  # non-numeric entries are allowed where nobody aggregates them
+    if variant == "E5":
+        m["test/picp95"] = PICP_E5[i]
+    else:
+        m["test/picp95"] = None
+    return m
+
+
+def make_multirun(root: Path) -> Path:
+    for v in ("E2", "E3", "E5"):
+        for i, s in enumerate(SEEDS):
+            # nested like Hydra's sweep dirs; E3 one level deeper (a second sweep)
+            parent = root / "2024-01-01_00-00-00" / ("extra" if v == "E3" else "")
+            write_run(parent / f"experiment={v},seed={s}", v, s, run_metrics(v, i))
+    write_run(root / "2024-01-01_00-00-00" / "experiment=E4,seed=42", "E4", 42, None)
+    # eval.py's own outputs: its config inside a run's eval/ (not a further run) and a
+    # Hydra folder at the top that is no training config at all
+    (root / "2024-01-01_00-00-00" / "experiment=E2,seed=42" / "eval" / "config.yaml") \
+        .write_text("name: E2\nseed: 42\nckpt_path: x.ckpt\n")
+    (root / ".hydra").mkdir()
+    (root / ".hydra" / "config.yaml").write_text("aggregate: .\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = make_multirun(tmp_path_factory.mktemp("multirun"))
+    return aggregate(root)
+
+
+def t_interval(x: list[float]) -> tuple[float, float]:
+    a = np.asarray(x)
+    return stats.t.interval(0.95, df=a.size - 1, loc=a.mean(), scale=stats.sem(a))
+
+
+def read_csv(path: Path) -> dict[tuple[str, str], dict[str, str]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    return {(r["variant"], r["metric"]): r for r in rows}
+
+
+def test_find_runs_any_depth_skips_hydra_copy_and_lists_unevaluated(tmp_path: Path) -> None:
+    runs = find_runs(make_multirun(tmp_path))
+    assert [(r.variant, r.seed) for r in runs] == [
+        ("E2", 42), ("E2", 142), ("E2", 242), ("E3", 42), ("E3", 142), ("E3", 242),
+        ("E4", 42), ("E5", 42), ("E5", 142), ("E5", 242)]
+    e4 = next(r for r in runs if r.variant == "E4")
+    assert not e4.evaluated and "eval/metrics.json" in str(e4.skipped)
+    e5 = next(r for r in runs if r.variant == "E5" and r.seed == 142)
+    assert e5.metrics["test/picp95"] == 0.98
+    assert e5.non_numeric == ("run/name",)
+    e2 = next(r for r in runs if r.variant == "E2")
+    assert math.isnan(e2.metrics["test/picp95"])  # null reads as NaN
+    assert e2.folder.name == "experiment=E2,seed=42"
+
+
+def test_csv_matches_scipy_t_and_paired_t_intervals(result: dict) -> None:
+    rows = read_csv(result["files"]["csv"])
+    assert len(rows) == 3 * len(DEFAULT_METRICS)
+    for metric, per_variant in DATA.items():
+        for v, x in per_variant.items():
+            row = rows[(v, metric)]
+            lo, hi = t_interval(x)
+            assert int(row["n"]) == int(row["n_runs"]) == 3
+            assert float(row["mean"]) == pytest.approx(np.mean(x), rel=1e-12)
+            assert float(row["sd"]) == pytest.approx(np.std(x, ddof=1), rel=1e-12)
+            assert float(row["ci_low"]) == pytest.approx(lo, rel=1e-9)
+            assert float(row["ci_high"]) == pytest.approx(hi, rel=1e-9)
+            if v == "E5":
+                assert int(row["n_pairs"]) == 0 and math.isnan(float(row["mean_diff"]))
+                continue
+            ref = per_variant["E5"]
+            ci = stats.ttest_rel(x, ref).confidence_interval(0.95)
+            assert int(row["n_pairs"]) == 3
+            assert float(row["mean_diff"]) == pytest.approx(np.mean(np.subtract(x, ref)),
+                                                            rel=1e-9)
+            assert float(row["diff_ci_low"]) == pytest.approx(ci.low, rel=1e-9)
+            assert float(row["diff_ci_high"]) == pytest.approx(ci.high, rel=1e-9)
+
+
+def test_metric_present_only_for_some_runs_reports_its_n(result: dict) -> None:
+    rows = read_csv(result["files"]["csv"])
+    lo, hi = t_interval(PICP_E5)
+    e5 = rows[("E5", "test/picp95")]
+    assert (int(e5["n"]), float(e5["ci_low"]), float(e5["ci_high"])) == (
+        3, pytest.approx(lo), pytest.approx(hi))
+    e2 = rows[("E2", "test/picp95")]
+    assert int(e2["n"]) == 0 and int(e2["n_runs"]) == 3 and math.isnan(float(e2["mean"]))
+    md = result["files"]["md"].read_text()
+    assert "– (n=0/3)" in md
+
+
+def test_best_variant_per_seed(result: dict) -> None:
+    assert result["best"] == BEST  # picp95 has no best
+    md = result["files"]["md"].read_text()
+    assert "| test/rollout_pos_rmse_m | E5 | E2 | E3 |" in md
+    assert "| test/rollout_rmse@20s | E3 | E2 | E3 |" in md
+    assert "Not ranked" in md and "test/picp95" in md
+
+
+def test_markdown_tables_and_skipped_run(result: dict) -> None:
+    md = result["files"]["md"].read_text()
+    # Table 9: the seed-42 values, picp95 only for E5
+    assert "| E2 | 0.0056 | 25.7 | 3.55 | – | 0.04 |" in md
+    assert "| E5 | 0.0055 | 18.8 | 3.546 | 1 | 0.0266 |" in md
+    # Table 10: mean ± sd [t interval] (n)
+    x = DATA["test/rollout_pos_rmse_m"]["E5"]
+    lo, hi = t_interval(x)
+    cell = f"{np.mean(x):.4g} ± {np.std(x, ddof=1):.3g} [{lo:.4g}, {hi:.4g}] (n=3)"
+    assert cell in md
+    # paired differences against E5
+    d = np.subtract(DATA["test/one_step_rmse"]["E2"], DATA["test/one_step_rmse"]["E5"])
+    assert f"{d.mean():.3g} [" in md and "(3 pairs)" in md
+    # the unevaluated run is listed, with its folder and reason
+    skipped = md.split("## Skipped runs")[1]
+    assert "| E4 | 42 | 2024-01-01_00-00-00/experiment=E4,seed=42 | no eval/metrics.json" \
+        in skipped
+    assert [(r.variant, r.seed) for r in result["skipped"]] == [("E4", 42)]
+    assert result["representative_seed"] == 42
+
+
+def test_pngs_are_valid(result: dict) -> None:
+    for key in ("fig12", "fig14"):
+        path = result["files"][key]
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        image = matplotlib.image.imread(path)
+        assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 300
+        assert float(image[..., :3].std()) > 0.01  # something was drawn
+    assert not list(result["files"]["csv"].parent.glob(".*.tmp"))  # atomic writes cleaned up
+
+
+def test_duplicate_variant_seed_names_both_folders(tmp_path: Path) -> None:
+    a = write_run(tmp_path / "a" / "experiment=E5,seed=42", "E5", 42, run_metrics("E5", 0))
+    b = write_run(tmp_path / "b" / "x" / "seed=42", "E5", 42, run_metrics("E5", 0))
+    with pytest.raises(AggregateError, match="two evaluated runs") as err:
+        find_runs(tmp_path)
+    assert str(a) in str(err.value) and str(b) in str(err.value)
+
+
+def test_unevaluated_twin_is_skipped_not_duplicate(tmp_path: Path) -> None:
+    write_run(tmp_path / "first", "E5", 42, None)
+    done = write_run(tmp_path / "second", "E5", 42, run_metrics("E5", 0))
+    runs = find_runs(tmp_path)
+    assert [r.evaluated for r in runs] == [False, True]
+    assert str(done) in str(runs[0].skipped)
+
+
+def test_single_seed_variant_diverged_value_and_fallback_seed(tmp_path: Path) -> None:
+    for i, s in enumerate(SEEDS[1:], start=1):
+        for v in ("E2", "E5"):
+            m = run_metrics(v, i)
+            if v == "E2" and s == 242:
+                m["test/rollout_rmse@20s"] = math.nan  # a diverged rollout
+            write_run(tmp_path / f"{v}-{s}", v, s, m)
+    write_run(tmp_path / "E1-142", "E1", 142, {"test/one_step_rmse": 0.11})
+    out = tmp_path / "out"
+    res = aggregate(tmp_path, out_dir=out, metrics=["test/one_step_rmse",
+                                                    "test/rollout_rmse@20s"])
+    assert res["representative_seed"] == 142  # no seed 42: the smallest
+    assert res["repeated"] == ["E2", "E5"]
+    e1 = res["summary"]["test/one_step_rmse"]["E1"]
+    assert (e1.n, e1.mean) == (1, 0.11) and math.isnan(e1.sd) and math.isnan(e1.ci_low)
+    e2 = res["summary"]["test/rollout_rmse@20s"]["E2"]
+    assert (e2.n, e2.mean) == (1, DATA["test/rollout_rmse@20s"]["E2"][1])
+    d = res["differences"]["test/rollout_rmse@20s"]["E2"]
+    assert d.n == 1 and math.isnan(d.ci_low)  # one pair: no paired interval
+    # E1 (one seed) is not ranked; the diverged E2 value never wins at seed 242
+    assert res["best"]["test/rollout_rmse@20s"] == {142: "E2", 242: "E5"}
+    md = (out / "summary.md").read_text()
+    assert "| E1 | 0.11 (n=1) | – (n=0/1) |" in md
+    assert "(n=1/2)" in md and "Single-seed variant(s) E1" in md
+    assert sorted(p.name for p in out.iterdir()) == [
+        "fig12_variant_comparison.png", "fig14_seed_intervals.png", "summary.csv",
+        "summary.md"]
+
+
+def test_no_reference_variant_still_aggregates(tmp_path: Path) -> None:
+    for i, s in enumerate(SEEDS[:2]):
+        write_run(tmp_path / f"E2-{s}", "E2", s, run_metrics("E2", i))
+    res = aggregate(tmp_path, metrics=["test/one_step_rmse"])
+    assert res["differences"]["test/one_step_rmse"] == {}
+    assert "Reference variant E5 has no evaluated run" in res["files"]["md"].read_text()
+
+
+def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="not a directory"):
+        find_runs(tmp_path / "missing")
+    write_run(tmp_path / "only", "E5", 42, None)
+    with pytest.raises(AggregateError, match=r"nothing to aggregate.*1 run folder"):
+        aggregate(tmp_path)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "config.yaml").write_text("name: E2\nseed: forty-two\n")
+    with pytest.raises(AggregateError, match=r"config.yaml: key `seed`.*'forty-two'"):
+        find_runs(tmp_path)
+    (bad / "config.yaml").write_text("seed: 42\n")
+    with pytest.raises(AggregateError, match=r"key `name`.*None"):
+        find_runs(tmp_path)
+    (bad / "config.yaml").write_text("name: E2\nseed: 42\n")
+    (bad / "eval").mkdir()
+    (bad / "eval" / "metrics.json").write_text('{"test/one_step_rmse": "0.1"}')
+    with pytest.raises(AggregateError, match=r"test/one_step_rmse.*not numbers"):
+        aggregate(tmp_path)
+    (bad / "eval" / "metrics.json").write_text('{"test/one_step_rmse": 0.1')
+    with pytest.raises(AggregateError, match="cannot read evaluation metrics"):
+        find_runs(tmp_path)
+    with pytest.raises(ValueError, match="confidence"):
+        aggregate(tmp_path, confidence=95)
