@@ -361,7 +361,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
     atomic_write_text(csv_path, buf.getvalue())
 
     by_key = {(r.variant, r.seed): r for r in runs}
-    files["fig12"] = _figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed, dpi)
+    files["fig12"] = _figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed,
+                              reference, dpi)
     files["fig14"] = _figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi)
 
     result: dict[str, Any] = {
@@ -376,7 +377,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
 
 
 def _figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int], RunRecord],
-              metrics: Sequence[str], seed: int, dpi: int) -> Path | None:
+              metrics: Sequence[str], seed: int, reference: str, dpi: int) -> Path | None:
     """Fig. 12: the representative seed's error metrics (log scale) and runtime."""
     shown = [v for v in variants if (v, seed) in by_key]
     errors = [m for m in metrics if metric_direction(m) == "min" and not m.startswith("cost/")]
@@ -395,6 +396,11 @@ def _figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, in
                                   title=f"Variant comparison, seed {seed}")
     if runtime is not None and runtime_key is not None:
         fig.axes[-1].set_title(f"{runtime_key} [ms]", fontsize=9, pad=12)
+    if reference in shown:  # as in the paper: the reference (E5) bars outlined in black
+        for ax in fig.axes:
+            bar = ax.patches[shown.index(reference)]
+            bar.set_edgecolor("black")
+            bar.set_linewidth(1.5)
     return save_figure(fig, path, dpi=dpi)
 
 
