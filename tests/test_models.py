@@ -34,7 +34,8 @@ def test_variant_forward(cfg, tiny_batch, experiment: str) -> None:
     batch, stats = tiny_batch
     module = build(cfg(f"experiment={experiment}", "init_from=null").model)
     module.net.norm.set(stats)
-    pred = module.predict_window(batch)
+    with torch.no_grad():
+        pred = module.predict_window(batch)
     assert pred.mean.shape == (batch.size, STATE_DIM)
     assert torch.isfinite(pred.mean).all()
     if experiment == "E5":

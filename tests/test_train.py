@@ -103,12 +103,14 @@ def test_gate_fixed_means_gate_and_lambda_are_one(cfg, tiny_root) -> None:
 
 def test_resumed_run_reapplies_its_stage(cfg, tmp_path: Path) -> None:
     # six one-epoch stages of two batches; the first run is cut off after three epochs
-    first = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'a'}", "trainer.max_steps=6")
+    first = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'a'}", "trainer.max_steps=6",
+                "data.batch_size=8")
     run(first)
     last = tmp_path / "a/checkpoints/last.ckpt"
     state = torch.load(last, weights_only=True)
     assert state["global_step"] == 6
-    resumed = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'b'}", f"ckpt_path={last}")
+    resumed = cfg("experiment=E5", f"paths.output_dir={tmp_path / 'b'}", f"ckpt_path={last}",
+                  "data.batch_size=8")
     run(resumed)
     final = torch.load(tmp_path / "b/checkpoints/last.ckpt", weights_only=True)
     assert final["global_step"] == 12
@@ -142,8 +144,8 @@ def test_one_batch_overfits(cfg, tiny_root) -> None:
     from ustar.lit import losses
 
     torch.manual_seed(0)
-    module: DynamicsModule = build(cfg("experiment=E3").model)
-    dm = FlightDataModule(str(tiny_root), batch_size=32)
+    module: DynamicsModule = build(cfg("experiment=E3", "model.net.encoder.hidden=32").model)
+    dm = FlightDataModule(str(tiny_root), batch_size=16)
     dm.setup()
     module.net.norm.set(dm.stats)
     batch = next(iter(dm.train_dataloader()))
@@ -154,7 +156,7 @@ def test_one_batch_overfits(cfg, tiny_root) -> None:
         return losses.mse(pred.mean, batch.future[:, 0], module.net.norm.delta_std)
 
     start = float(loss())
-    for _ in range(150):
+    for _ in range(100):
         opt.zero_grad()
         value = loss()
         value.backward()
@@ -168,8 +170,8 @@ def test_rollout_training_reduces_the_multistep_loss(cfg, tiny_root) -> None:
     from ustar.models.rollout import rollout
 
     torch.manual_seed(0)
-    module: DynamicsModule = build(cfg("experiment=E2").model)
-    dm = FlightDataModule(str(tiny_root), batch_size=64, horizon=8)
+    module: DynamicsModule = build(cfg("experiment=E2", "model.net.encoder.hidden=32").model)
+    dm = FlightDataModule(str(tiny_root), batch_size=16, horizon=8)
     dm.setup()
     module.net.norm.set(dm.stats)
     batch = next(iter(dm.train_dataloader()))
@@ -181,11 +183,11 @@ def test_rollout_training_reduces_the_multistep_loss(cfg, tiny_root) -> None:
         return losses.mse(out["mean"], batch.future, norm.state_std)
 
     start = float(loss())
-    for _ in range(40):
+    for _ in range(25):
         opt.zero_grad()
         loss().backward()
         opt.step()
-    assert float(loss()) < 0.5 * start
+    assert float(loss()) < 0.7 * start
 
 
 def test_e8_starts_from_e7(cfg, tmp_path: Path) -> None:

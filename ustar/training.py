@@ -64,6 +64,14 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
     if encoder is not None and encoder.get("name") not in ENCODERS:
         raise ConfigError(f"model.net.encoder.name={encoder.get('name')!r} is not known; "
                           f"choose one of {sorted(ENCODERS)} (model/encoder=<name>)")
+    try:
+        init_from = cfg.init_from
+    except MissingMandatoryValue:
+        raise ConfigError(f"{cfg.name} starts from a trained E7 run: train it first "
+                          "(python train.py experiment=E7) and pass init_from=<E7 run folder "
+                          "or checkpoint>") from None
+    if init_from is not None:
+        checkpoint_file(init_from, "init_from")
     schedule = make_schedule(cfg)
     if schedule is not None and schedule.nominal_epochs != int(cfg.trainer.max_epochs):
         raise ConfigError(f"the stages of schedule add up to {schedule.nominal_epochs} epochs "
@@ -76,14 +84,6 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
                           f"{int(cfg.data.history) + horizon} samples, but an episode of "
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
                           "data.generator.episode_s")
-    try:
-        init_from = cfg.init_from
-    except MissingMandatoryValue:
-        raise ConfigError(f"{cfg.name} starts from a trained E7 run: train it first "
-                          "(python train.py experiment=E7) and pass init_from=<E7 run folder "
-                          "or checkpoint>") from None
-    if init_from is not None:
-        checkpoint_file(init_from, "init_from")
     if cfg.ckpt_path is not None:
         checkpoint_file(cfg.ckpt_path, "ckpt_path")
     return schedule

@@ -1,9 +1,4 @@
-"""Channel names, units and the batch/prediction containers shared by every ustar package.
-
-State order (SPEC §1.1, §3): the dynamic states d = (u, v, w, p, q, r) first, then the
-kinematic states (phi, theta, psi, pos_n, pos_e, pos_d) that follow from d by rigid-body
-kinematics. Every array with a state axis uses this order.
-"""
+"""The batch and prediction containers, plus the channel schema of `ustar.channels`."""
 
 from __future__ import annotations
 
@@ -12,41 +7,20 @@ from dataclasses import dataclass, field, fields
 import torch
 from torch import Tensor
 
-STATE_NAMES: tuple[str, ...] = (
-    "u", "v", "w", "p", "q", "r", "phi", "theta", "psi", "pos_n", "pos_e", "pos_d",
-)  # fmt: skip
-CONTROL_NAMES: tuple[str, ...] = ("elevator", "aileron", "rudder", "throttle")
-WIND_NAMES: tuple[str, ...] = ("wind_n", "wind_e", "wind_d")
-JSB_POSITION_NAMES: tuple[str, ...] = ("jsb_pos_n", "jsb_pos_e", "jsb_pos_d")
-
-STATE_DIM = len(STATE_NAMES)
-CONTROL_DIM = len(CONTROL_NAMES)
-WIND_DIM = len(WIND_NAMES)
-DYNAMIC_DIM = 6  # u v w p q r
-
-#: Physical unit of every stored column (SPEC §1.1).
-UNITS: dict[str, str] = {
-    **dict.fromkeys(("u", "v", "w"), "m/s"),
-    **dict.fromkeys(("p", "q", "r"), "rad/s"),
-    **dict.fromkeys(("phi", "theta", "psi"), "rad"),
-    **dict.fromkeys(("pos_n", "pos_e", "pos_d"), "m"),
-    **dict.fromkeys(JSB_POSITION_NAMES, "m"),
-    **dict.fromkeys(("elevator", "aileron", "rudder"), "1 (normalised, [-1, 1])"),
-    "throttle": "1 (normalised, [0, 1])",
-    **dict.fromkeys(WIND_NAMES, "m/s"),
-    "t": "s",
-    "obs_available": "{0, 1}",
-}
-
-#: State groups for grouped RMSE in physical units (SPEC §4): name -> state indices.
-STATE_GROUPS: dict[str, tuple[int, ...]] = {
-    "velocity_mps": (0, 1, 2),
-    "rates_radps": (3, 4, 5),
-    "attitude_rad": (6, 7, 8),
-    "position_m": (9, 10, 11),
-}
-PSI_INDEX = STATE_NAMES.index("psi")
-POSITION_SLICE = slice(9, 12)
+from ustar.channels import (  # noqa: F401  (re-exported: one import for models)
+    CONTROL_DIM,
+    CONTROL_NAMES,
+    DYNAMIC_DIM,
+    JSB_POSITION_NAMES,
+    POSITION_SLICE,
+    PSI_INDEX,
+    STATE_DIM,
+    STATE_GROUPS,
+    STATE_NAMES,
+    UNITS,
+    WIND_DIM,
+    WIND_NAMES,
+)
 
 
 @dataclass

@@ -22,7 +22,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ustar.types import CONTROL_NAMES, JSB_POSITION_NAMES, STATE_NAMES, WIND_NAMES
+from ustar.channels import CONTROL_NAMES, JSB_POSITION_NAMES, STATE_NAMES, WIND_NAMES
 
 MANIFEST = "manifest.json"
 FORMAT = "ustar-dataset/1"

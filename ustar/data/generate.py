@@ -26,6 +26,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
+from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 from ustar.data.episodes import (
     FORMAT,
     MANIFEST,
@@ -41,7 +42,6 @@ from ustar.data.episodes import (
 )
 from ustar.data.generation import sim
 from ustar.data.generation.validate import validate_spec
-from ustar.types import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 APP_KEYS = ("root", "workers", "progress", "hydra")  # generate.yaml keys that are not data

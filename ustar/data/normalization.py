@@ -20,8 +20,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ustar.channels import PSI_INDEX, STATE_DIM
 from ustar.data.episodes import Episode
-from ustar.types import PSI_INDEX, STATE_DIM
 
 #: States that enter a network relative to the current sample (heading and position).
 RELATIVE_STATES: tuple[int, ...] = (PSI_INDEX, 9, 10, 11)

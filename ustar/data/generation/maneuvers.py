@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ustar.types import CONTROL_NAMES
+from ustar.channels import CONTROL_NAMES
 
 PROFILE_KINDS = ("doublet", "step", "chirp")
 

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from ustar.types import STATE_GROUPS, STATE_NAMES
+from ustar.channels import STATE_GROUPS, STATE_NAMES
 
 
 def state_sd(spec: dict[str, Any]) -> np.ndarray:

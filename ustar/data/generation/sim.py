@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from ustar.channels import CONTROL_NAMES, STATE_NAMES
 from ustar.data.generation import actuators, envelope, maneuvers, massprops, noise, sampling
 from ustar.data.generation.wind import ou_wind
-from ustar.types import CONTROL_NAMES, STATE_NAMES
 
 FT = 0.3048                 # m per ft
 KT = 1852.0 / 3600.0        # m/s per kt

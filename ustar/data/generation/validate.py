@@ -9,8 +9,8 @@ import math
 from numbers import Real
 from typing import Any
 
+from ustar.channels import CONTROL_NAMES, STATE_GROUPS
 from ustar.data.generation.maneuvers import PROFILE_KINDS
-from ustar.types import CONTROL_NAMES, STATE_GROUPS
 
 SUBSET_RANGES = {  # key -> (lower bound of lo, upper bound of hi, strictly positive)
     "wind_mean_ne_mps": (-math.inf, math.inf, False),

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 from ustar.data.episodes import Episode
 from ustar.data.px4.convert import (
     euler_to_quaternion,
@@ -29,7 +30,6 @@ from ustar.data.px4.convert import (
     surface_matrix,
 )
 from ustar.data.px4.ulog_writer import ULogWriter, field_dtype
-from ustar.types import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 
 GRAVITY_MPS2 = 9.80665
 

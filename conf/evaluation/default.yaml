@@ -1,0 +1,34 @@
+# The evaluation protocol of SPEC §4: every choice the paper leaves open (docs/evaluation.md).
+subsets: [test, ood_wind, ood_param, ood_delay, ood_noise]
+diagnostic_subsets: [ood_noise]     # reported as the stored-noise diagnostic control
+batch_size: 4096                    # one-step windows per forward pass (no effect on results)
+horizons_s: [0.5, 1, 2, 5, 10, 20]  # standard 0.5 1 2 5 s, extended 10 20 s
+divergence:                         # a rollout state beyond any bound is "diverged" from then on
+  max_abs_velocity_mps: 150.0       # |u|, |v|, |w|
+  max_abs_rate_radps: 10.0          # |p|, |q|, |r|
+  max_abs_phi_theta_rad: 3.1416     # |phi|, |theta|
+  max_position_error_m: 5000.0      # distance from the recorded position
+maneuver:                           # score = tanh(w |omega|/omega_ref + (1-w) |a|/a_ref)
+  rate_scale_radps: 0.1
+  accel_scale_mps2: 1.0
+  rate_weight: 0.5
+  quantile: 0.75                    # samples at or above the episode's 75th percentile
+  merge_gap_s: 0.10
+  min_duration_s: 0.20
+  fast_states: [v, w, p, q, r]
+uncertainty:
+  picp_coverages: [0.90, 0.95]
+  mpiw_coverage: 0.95
+  calibration_levels: {start: 0.05, stop: 0.95, step: 0.05}
+gate:
+  wind_split: median                # high- vs low-wind samples split at the median |wind|
+figures:
+  enabled: true
+  id_episode: null                  # null: the first test episode
+  ood_wind_episode: 58              # the paper's representative wind-OOD episode
+  states_shown: [u, w, q, theta, pos_d]
+  dpi: 120
+cost:
+  repeats: 20
+  warmup: 3
+  batch_sizes: [1, 256]

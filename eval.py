@@ -1,0 +1,16 @@
+"""Evaluate runs: ``python eval.py run=RUN_DIR`` or ``python eval.py aggregate=DIR``."""
+
+import hydra
+from omegaconf import DictConfig
+
+from ustar.eval.cli import main_eval
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point (see conf/eval.yaml)."""
+    main_eval(cfg)
+
+
+if __name__ == "__main__":
+    main()

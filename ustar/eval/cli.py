@@ -1,0 +1,51 @@
+"""What ``python eval.py`` does with its config (conf/eval.yaml)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from ustar.utils.build import to_plain
+
+log = logging.getLogger(__name__)
+
+
+def subsets_of(cfg: DictConfig) -> list[str] | None:
+    """The subsets asked for: ``subset=`` (a name or list), else a data config's, else None."""
+    if cfg.get("subset") is not None:
+        value = to_plain(cfg.subset)
+        return [value] if isinstance(value, str) else list(value)
+    data = cfg.get("data")
+    if data is not None and data.get("subsets") is not None:
+        return list(data.subsets)
+    return None
+
+
+def main_eval(cfg: DictConfig) -> dict[str, Any]:
+    """Evaluate ``run=`` or aggregate ``aggregate=``; exactly one of them must be given."""
+    if (cfg.run is None) == (cfg.aggregate is None):
+        raise ValueError("give exactly one of run=RUN_DIR (evaluate a trained run) or "
+                         "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds)")
+    if cfg.aggregate is not None:
+        from ustar.eval.aggregate import aggregate
+
+        result = aggregate(cfg.aggregate)
+        log.info("summary written: %s", result["files"])
+        print(f"summary: {result['files']['md']}")
+        return result
+    from ustar.eval.run import evaluate_run
+
+    settings = to_plain(cfg.evaluation)
+    subsets = subsets_of(cfg)
+    data_root = None if cfg.get("data") is None else str(cfg.data.root)
+    out = None
+    if cfg.get("subset") is not None or cfg.get("data") is not None:
+        # a partial evaluation gets its own folder, so subset sweeps never collide
+        out = Path(cfg.run) / "eval" / ("subset=" + "+".join(subsets or []))
+    metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out)
+    where = out or Path(cfg.run) / "eval"
+    print(f"evaluation written to {where} (report.md, metrics.json, figures/)")
+    return metrics

@@ -1,0 +1,352 @@
+"""Evaluate one predictor on episodes: every metric of SPEC §4 (docs/evaluation.md).
+
+`evaluate_subset` runs the one-step protocol (clean history, all windows), the recursive
+rollout (all episodes of the subset as one batch, warm start of H clean samples), the
+derivative-consistency, high-maneuver, uncertainty and gate analyses, and returns flat
+metrics plus the arrays the figures and CSV files need.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ustar.data.episodes import Episode
+from ustar.data.windows import WindowDataset
+from ustar.eval.derivatives import state_derivatives
+from ustar.eval.maneuver import maneuver_score, segments
+from ustar.eval.stats import spearman
+from ustar.metrics import regression_metrics
+from ustar.metrics.functional import coverage_curve, nominal_levels
+from ustar.models.predictor import NextStatePredictor
+from ustar.models.rollout import rollout
+from ustar.types import DYNAMIC_DIM, JSB_POSITION_NAMES, POSITION_SLICE, STATE_GROUPS, STATE_NAMES
+
+
+@dataclass
+class EpisodeResult:
+    """Per-episode arrays (physical units) for figures and CSV rows.
+
+    Shapes: t (T,); truth (T, 12); one_step (T, 12) NaN for the first H samples;
+    one_step_std like one_step or None; rollout (T, 12) with the warm start = truth and NaN
+    after divergence; gate (T, 6) or None; score (T,).
+    """
+
+    episode: Episode
+    one_step: np.ndarray
+    one_step_std: np.ndarray | None
+    rollout: np.ndarray
+    diverged_at: int | None
+    gate: np.ndarray | None
+    score: np.ndarray
+    segments: list[tuple[int, int]]
+    row: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SubsetResult:
+    """Flat metrics (``<subset>/...``), per-horizon rows, segment rows, per-episode results."""
+
+    metrics: dict[str, float]
+    horizons: list[dict[str, Any]]
+    segment_rows: list[dict[str, Any]]
+    episodes: list[EpisodeResult]
+    coverage: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def _nan_rmse(err: np.ndarray, axis: Any = None) -> np.ndarray:
+    """RMSE ignoring NaN (diverged or padded samples); NaN where nothing is left."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.sqrt(np.nanmean(err**2, axis=axis))
+
+
+@torch.no_grad()
+def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
+                         batch_size: int) -> dict[str, np.ndarray]:
+    """One-step predictions of every window, in episode then time order.
+
+    Returns arrays with one row per window: ``mean`` (N, 12), ``std`` (N, 12) if any,
+    ``target`` (N, 12), ``x`` (N, 12) the current state, ``wind`` (N, 3) the current wind,
+    and gated models' ``gate``, ``physics``, ``residual``, ``physics_raw`` (N, 6).
+    """
+    data = WindowDataset(episodes, history, 1)
+    out: dict[str, list[Tensor]] = {}
+    for start in range(0, len(data), batch_size):
+        batch = data.__getitems__(list(range(start, min(start + batch_size, len(data)))))
+        pred = net(batch.states, batch.controls, batch.wind)
+        parts = {"mean": pred.mean, "target": batch.future[:, 0], "x": batch.states[:, -1],
+                 "wind": batch.wind[:, -1], **pred.extras}
+        if pred.std is not None:
+            parts["std"] = pred.std
+        for k, v in parts.items():
+            out.setdefault(k, []).append(v.double())
+    return {k: torch.cat(v).numpy() for k, v in out.items()}
+
+
+def diverged_mask(pred: np.ndarray, truth: np.ndarray, limits: dict[str, float]) -> np.ndarray:
+    """True where a rollout state is non-finite or physically absurd (SPEC §4).
+
+    Shapes: pred, truth (..., 12) -> (...,) bool.
+    """
+    bad = ~np.isfinite(pred).all(axis=-1)
+    with np.errstate(invalid="ignore"):
+        bad |= (np.abs(pred[..., 0:3]) > limits["max_abs_velocity_mps"]).any(axis=-1)
+        bad |= (np.abs(pred[..., 3:6]) > limits["max_abs_rate_radps"]).any(axis=-1)
+        bad |= (np.abs(pred[..., 6:8]) > limits["max_abs_phi_theta_rad"]).any(axis=-1)
+        dist = np.linalg.norm(pred[..., POSITION_SLICE] - truth[..., POSITION_SLICE], axis=-1)
+        bad |= dist > limits["max_position_error_m"]
+    return bad
+
+
+@torch.no_grad()
+def rollout_episodes(net: NextStatePredictor, episodes: Sequence[Episode],
+                     history: int) -> list[np.ndarray]:
+    """Recursive rollout of each episode to its end, equal lengths batched together.
+
+    Returns one (T, 12) array per episode: the warm start (first H samples) is the record,
+    the rest predicted.
+    """
+    results: list[np.ndarray | None] = [None] * len(episodes)
+    lengths = sorted({e.length for e in episodes})
+    for length in lengths:
+        idx = [i for i, e in enumerate(episodes) if e.length == length]
+        states = torch.from_numpy(np.stack([episodes[i].states for i in idx])).float()
+        controls = torch.from_numpy(np.stack([episodes[i].controls for i in idx])).float()
+        wind = torch.from_numpy(np.stack([episodes[i].wind for i in idx])).float()
+        steps = length - history
+        out = rollout(net, states[:, :history], controls, wind, steps)["mean"].double().numpy()
+        for j, i in enumerate(idx):
+            results[i] = np.concatenate([episodes[i].states[:history], out[j]])
+    return [r for r in results if r is not None]
+
+
+def _group_rmse(err: np.ndarray, prefix: str) -> dict[str, float]:
+    """RMSE per physical group and per state of errors (N, 12) (NaNs ignored)."""
+    out = {f"{prefix}rmse_{g}": float(_nan_rmse(err[:, list(idx)]))
+           for g, idx in STATE_GROUPS.items()}
+    out.update({f"{prefix}rmse_{n}": float(_nan_rmse(err[:, i]))
+                for i, n in enumerate(STATE_NAMES)})
+    return out
+
+
+def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
+                    history: int, settings: dict[str, Any]) -> SubsetResult:
+    """All metrics of one subset; see the module docstring. Keys start with ``<name>/``."""
+    net.eval()
+    dt = net.dt
+    norm = net.norm.statistics()
+    state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
+    p = f"{name}/"
+    m: dict[str, float] = {}
+
+    # -- one step -------------------------------------------------------------------------
+    pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]))
+    err = pred["mean"] - pred["target"]
+    z = lambda a: torch.from_numpy((a - state_mean) / state_std)  # noqa: E731
+    unc = settings["uncertainty"]
+    levels = nominal_levels(**unc["calibration_levels"])
+    metrics = regression_metrics(p, "std" in pred, picp_coverages=unc["picp_coverages"],
+                                 mpiw_coverage=unc["mpiw_coverage"], calibration_levels=levels)
+    z_std = None if "std" not in pred else torch.from_numpy(pred["std"] / state_std)
+    metrics.update(preds=z(pred["mean"]), std=z_std, target=z(pred["target"]))
+    for k, v in metrics.compute().items():
+        m[k.replace(f"{p}rmse", f"{p}one_step_rmse")] = float(v)
+    m.update(_group_rmse(err, p))
+    coverage = None
+    if "std" in pred:
+        nominal, observed = coverage_curve(z(pred["mean"]), z_std, z(pred["target"]), levels)
+        coverage = (nominal.numpy(), observed.numpy())
+        zc = float(torch.distributions.Normal(0, 1).icdf(
+            torch.tensor(0.5 + unc["mpiw_coverage"] / 2)))
+        width = 2 * zc * pred["std"]
+        for g, idx in STATE_GROUPS.items():
+            m[f"{p}mpiw95_{g}"] = float(width[:, list(idx)].mean())
+
+    # split the window rows back into episodes
+    counts = [e.length - history for e in episodes]
+    bounds = np.cumsum([0, *counts])
+    per_ep = lambda a: [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]  # noqa: E731
+
+    # -- derivative consistency: FD of the one-step sequence vs FD of the clean sequence --
+    d_err = []
+    for ep, mean in zip(episodes, per_ep(pred["mean"])):
+        truth = ep.states[history:]
+        d_err.append(state_derivatives(mean, dt) - state_derivatives(truth, dt))
+    d_err_all = np.concatenate(d_err)
+    for g, idx in STATE_GROUPS.items():
+        m[f"{p}deriv_rmse_{g.split('_')[0]}"] = float(_nan_rmse(d_err_all[:, list(idx)]))
+
+    # -- recursive rollout ----------------------------------------------------------------
+    limits = settings["divergence"]
+    rolls = rollout_episodes(net, episodes, history)
+    horizon_steps = [round(h / dt) for h in settings["horizons_s"]]
+    results: list[EpisodeResult] = []
+    z_err_roll, pos_err, pos_err_jsb, ref_gap = [], [], [], []
+    diverged = 0
+    mcfg = settings["maneuver"]
+    fast = [STATE_NAMES.index(s) for s in mcfg["fast_states"]]
+    segment_rows: list[dict[str, Any]] = []
+    for i, (ep, roll) in enumerate(zip(episodes, rolls)):
+        bad = diverged_mask(roll, ep.states, limits)
+        bad[:history] = False
+        first_bad = int(np.argmax(bad)) if bad.any() else None
+        roll = roll.copy()
+        if first_bad is not None:
+            roll[first_bad:] = np.nan
+            diverged += 1
+        steps = slice(history, None)
+        zerr = (roll[steps] - ep.states[steps]) / state_std  # (T-H, 12)
+        z_err_roll.append(zerr)
+        pos = roll[steps, POSITION_SLICE]
+        pos_err.append(pos - ep.states[steps, POSITION_SLICE])
+        if all(c in ep.extra for c in JSB_POSITION_NAMES):
+            jsb = np.stack([ep.extra[c] for c in JSB_POSITION_NAMES], axis=1)[steps]
+            pos_err_jsb.append(pos - jsb)
+            ref_gap.append(ep.states[steps, POSITION_SLICE] - jsb)
+        score = maneuver_score(ep.states, dt, rate_scale_radps=mcfg["rate_scale_radps"],
+                               accel_scale_mps2=mcfg["accel_scale_mps2"],
+                               rate_weight=mcfg["rate_weight"])
+        segs = segments(score, ep.t, history, quantile=mcfg["quantile"],
+                        merge_gap_s=mcfg["merge_gap_s"], min_duration_s=mcfg["min_duration_s"])
+        for a, b in segs:
+            e_seg = roll[a:b] - ep.states[a:b]
+            row = {"subset": name, "episode": ep.id, "start_s": float(ep.t[a]),
+                   "stop_s": float(ep.t[b - 1]), "samples": b - a,
+                   "mean_score": float(score[a:b].mean()),
+                   "fast_state_rmse": float(_nan_rmse(e_seg[:, fast] / state_std[fast]))}
+            row.update({f"rmse_{STATE_NAMES[j]}": float(_nan_rmse(e_seg[:, j])) for j in fast})
+            segment_rows.append(row)
+        one = np.full_like(ep.states, np.nan)
+        one[history:] = per_ep(pred["mean"])[i]
+        one_std = None
+        if "std" in pred:
+            one_std = np.full_like(ep.states, np.nan)
+            one_std[history:] = per_ep(pred["std"])[i]
+        gate = None
+        if "gate" in pred:
+            gate = np.full((ep.length, DYNAMIC_DIM), np.nan)
+            gate[history:] = per_ep(pred["gate"])[i]
+        ep_row = {
+            "subset": name, "episode": ep.id,
+            "one_step_rmse": float(_nan_rmse((per_ep(err)[i]) / state_std)),
+            "rollout_pos_rmse_m": float(_nan_rmse(pos_err[-1])),
+            "rollout_rmse@20s": float(_nan_rmse(zerr[: round(20 / dt)])),
+            "diverged_at_s": None if first_bad is None else float(ep.t[first_bad]),
+            "maneuver_segments": len(segs),
+        }
+        results.append(EpisodeResult(ep, one, one_std, roll, first_bad, gate, score, segs,
+                                     ep_row))
+    # episodes of unequal length (real flights) are NaN-padded: each horizon step pools the
+    # episodes that reach it
+    n_max = max(len(a) for a in z_err_roll)
+    pad = lambda a: np.concatenate([a, np.full((n_max - len(a), a.shape[1]), np.nan)])  # noqa: E731
+    zr = np.stack([pad(a) for a in z_err_roll])  # (E, n_max, 12)
+    all_z = np.concatenate(z_err_roll)
+    m[f"{p}rollout_pos_rmse_m"] = float(_nan_rmse(np.concatenate(pos_err)))
+    if pos_err_jsb:
+        m[f"{p}rollout_pos_rmse_m_jsb"] = float(_nan_rmse(np.concatenate(pos_err_jsb)))
+        m[f"{p}position_reference_gap_m"] = float(_nan_rmse(np.concatenate(ref_gap)))
+    m[f"{p}rollout_rmse"] = float(_nan_rmse(all_z))
+    m[f"{p}diverged_episodes"] = float(diverged)
+    horizons: list[dict[str, Any]] = []
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps
+        sq = np.nanmean(zr**2, axis=(0, 2))  # (n_max,)
+        inst = np.sqrt(sq)
+        cum = np.sqrt(np.nancumsum(sq) / np.cumsum(np.isfinite(sq)).clip(min=1))
+        pos_inst = _nan_rmse(np.stack([pad(a) for a in pos_err]), axis=(0, 2))
+    for j in range(n_max):
+        horizons.append({"subset": name, "step": j + 1, "t_s": (j + 1) * dt,
+                         "rmse": float(inst[j]), "rmse_cum": float(cum[j]),
+                         "pos_err_m": float(pos_inst[j])})
+    for h, n in zip(settings["horizons_s"], horizon_steps):
+        if n <= n_max:
+            key = f"{float(h):g}s"
+            m[f"{p}rollout_err@{key}"] = float(inst[n - 1])
+            m[f"{p}rollout_rmse@{key}"] = float(cum[n - 1])
+    fast_rmse = [r["fast_state_rmse"] for r in segment_rows if math.isfinite(r["fast_state_rmse"])]
+    m[f"{p}maneuver_segments"] = float(len(segment_rows))
+    m[f"{p}maneuver_samples"] = float(sum(r["samples"] for r in segment_rows))
+    m[f"{p}maneuver_seconds"] = float(sum(r["stop_s"] - r["start_s"] for r in segment_rows))
+    m[f"{p}fast_state_rmse_mean"] = float(np.mean(fast_rmse)) if fast_rmse else math.nan
+    m[f"{p}fast_state_rmse_sd"] = float(np.std(fast_rmse, ddof=1)) if len(fast_rmse) > 1 \
+        else math.nan
+    for j in fast:
+        vals = [r[f"rmse_{STATE_NAMES[j]}"] for r in segment_rows]
+        m[f"{p}maneuver_rmse_{STATE_NAMES[j]}"] = float(np.nanmean(vals)) if vals else math.nan
+
+    # -- gate (gated models) --------------------------------------------------------------
+    if "gate" in pred:
+        m.update(gate_statistics(pred, dt, p))
+    return SubsetResult(m, horizons, segment_rows, results, coverage)
+
+
+def gate_statistics(pred: dict[str, np.ndarray], dt: float, prefix: str) -> dict[str, float]:
+    """Gate mean/SD/min, residual contribution, wind split and Spearman correlations.
+
+    The raw physics mismatch of state i is ``|F_i - (d_{k+1,i} - d_{k,i}) / dt|``: the
+    prior's step-averaged derivative against the recorded one-step derivative.
+    """
+    g = pred["gate"]
+    out: dict[str, float] = {}
+    wind_mag = np.linalg.norm(pred["wind"], axis=1)
+    high = wind_mag > np.median(wind_mag)
+    true_deriv = (pred["target"][:, :DYNAMIC_DIM] - pred["x"][:, :DYNAMIC_DIM]) / dt
+    mismatch = np.abs(pred["physics_raw"] - true_deriv)
+    phys, resid = np.abs(pred["physics"]).mean(0), np.abs(pred["residual"]).mean(0)
+    for i, n in enumerate(STATE_NAMES[:DYNAMIC_DIM]):
+        out[f"{prefix}gate_mean_{n}"] = float(g[:, i].mean())
+        out[f"{prefix}gate_sd_{n}"] = float(g[:, i].std(ddof=1)) if len(g) > 1 else math.nan
+        out[f"{prefix}gate_min_{n}"] = float(g[:, i].min())
+        out[f"{prefix}residual_fraction_{n}"] = float(resid[i] / (phys[i] + resid[i]))
+        out[f"{prefix}gate_wind_change_{n}"] = float(g[high, i].mean() - g[~high, i].mean()) \
+            if high.any() and (~high).any() else math.nan
+        out[f"{prefix}gate_spearman_wind_{n}"] = spearman(g[:, i], wind_mag)[0]
+        out[f"{prefix}gate_spearman_mismatch_{n}"] = spearman(g[:, i], mismatch[:, i])[0]
+    return out
+
+
+@torch.no_grad()
+def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
+         settings: dict[str, Any]) -> dict[str, Any]:
+    """Parameter count, one-step latency per batch size, rollout time per step (median)."""
+    net.eval()
+    data = WindowDataset(episodes, history, 1)
+    reps, warm = int(settings["repeats"]), int(settings["warmup"])
+    out: dict[str, Any] = {"cost/params": float(sum(p.numel() for p in net.parameters()))}
+
+    def median_ms(fn: Any) -> float:
+        for _ in range(warm):
+            fn()
+        times = []
+        for _ in range(reps):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return 1000.0 * float(np.median(times))
+
+    for bs in settings["batch_sizes"]:
+        idx = [i % len(data) for i in range(int(bs))]
+        batch = data.__getitems__(idx)
+        out[f"cost/one_step_ms_b{bs}"] = median_ms(
+            lambda b=batch: net(b.states, b.controls, b.wind))
+    steps = 50
+    ep = [e for e in episodes if e.length >= history + steps][: len(episodes)]
+    states = torch.from_numpy(np.stack([e.states[:history] for e in ep])).float()
+    controls = torch.from_numpy(np.stack([e.controls[: history + steps] for e in ep])).float()
+    wind = torch.from_numpy(np.stack([e.wind[: history + steps] for e in ep])).float()
+    out["cost/rollout_ms_per_step"] = median_ms(
+        lambda: rollout(net, states, controls, wind, steps)) / steps
+    out["cost/rollout_batch"] = float(len(ep))
+    out["cost/device"] = str(next(iter(net.norm.buffers())).device) + (
+        f" ({torch.get_num_threads()} threads)")
+    return out

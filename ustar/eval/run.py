@@ -1,0 +1,269 @@
+"""``python eval.py run=RUN_DIR``: evaluate one trained run and write its report.
+
+Writes into ``RUN_DIR/eval/``: ``metrics.json`` (flat keys), ``per_episode.csv``,
+``horizons.csv``, ``segments.csv``, ``calibration.csv`` (probabilistic models), the figures
+of SPEC §4.1 that apply (PNG, also logged to the run's TensorBoard) and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset
+from ustar.eval import figures
+from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
+from ustar.lit.dynamics import DynamicsModule
+from ustar.metrics.functional import gaussian_z
+from ustar.models.predictor import NextStatePredictor
+from ustar.types import STATE_GROUPS, STATE_NAMES
+
+log = logging.getLogger(__name__)
+
+
+class RunError(RuntimeError):
+    """A run folder that cannot be evaluated (missing config or checkpoint)."""
+
+
+def load_run(run_dir: str | Path) -> tuple[DictConfig, DynamicsModule, Path]:
+    """A run's resolved config and its model (best checkpoint, else last), weights only."""
+    run_dir = Path(run_dir)
+    config = run_dir / "config.yaml"
+    if not config.is_file():
+        raise RunError(f"{run_dir}: no config.yaml; run= must be a folder written by "
+                       "`python train.py` (outputs/runs/<name>/<time>/)")
+    for name in ("best.ckpt", "last.ckpt"):
+        ckpt = run_dir / "checkpoints" / name
+        if ckpt.is_file():
+            break
+    else:
+        raise RunError(f"{run_dir}: no checkpoints/best.ckpt or last.ckpt; train it first")
+    cfg = OmegaConf.load(config)
+    assert isinstance(cfg, DictConfig)
+    module = DynamicsModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
+    module.eval()
+    return cfg, module, ckpt
+
+
+def _csv(rows: Sequence[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue()
+
+
+def _pick(results: SubsetResult, episode_id: int | None) -> Any:
+    eps = results.episodes
+    for r in eps:
+        if r.episode.id == episode_id:
+            return r
+    return eps[0]
+
+
+def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
+                  settings: dict[str, Any], out: Path) -> list[Path]:
+    """The per-run figures of SPEC §4.1 that apply to this model and these subsets."""
+    fig_cfg = settings["figures"]
+    shown = [STATE_NAMES.index(s) for s in fig_cfg["states_shown"]]
+    names = [STATE_NAMES[i] for i in shown]
+    written: list[Path] = []
+
+    def save(fn: Any, name: str, *args: Any, **kwargs: Any) -> None:
+        path = out / name
+        fn(path, *args, **kwargs)
+        written.append(path)
+
+    def states_fig(r: Any, name: str, title: str) -> None:
+        ep = r.episode
+        save(figures.plot_states, name, ep.t, ep.states[:, shown], r.one_step[:, shown],
+             r.rollout[:, shown], names=names, title=title)
+
+    if "test" in results:
+        r = _pick(results["test"], fig_cfg["id_episode"])
+        states_fig(r, "fig03_id_prediction.png", f"ID test episode {r.episode.id}")
+        save(figures.plot_trajectory_3d, "fig08_trajectory_id.png",
+             r.episode.states[:, 9:12], r.rollout[:, 9:12],
+             title=f"3-D trajectory, test episode {r.episode.id}")
+    wind = results.get("ood_wind")
+    if wind is not None:
+        r = _pick(wind, fig_cfg["ood_wind_episode"])
+        ep = r.episode
+        states_fig(r, "fig04_ood_wind_prediction.png", f"Wind-OOD episode {ep.id}")
+        from ustar.eval.derivatives import state_derivatives
+
+        k = slice(r.episode.length - len(r.one_step[~np.isnan(r.one_step[:, 0])]), None)
+        save(figures.plot_derivatives, "fig06_derivatives.png", ep.t[k],
+             state_derivatives(ep.states[k], net.dt)[:, shown],
+             state_derivatives(r.one_step[k], net.dt)[:, shown], names=names,
+             title=f"Derivatives, wind-OOD episode {ep.id}")
+        best = max(((x, seg) for x in wind.episodes for seg in x.segments),
+                   key=lambda xs: float(xs[0].score[xs[1][0]:xs[1][1]].mean()), default=None)
+        if best is not None:
+            x, seg = best
+            fast = [STATE_NAMES.index(s) for s in settings["maneuver"]["fast_states"]]
+            save(figures.plot_maneuver_segment, "fig07_maneuver_segment.png", x.episode.t,
+                 x.episode.states[:, fast], x.rollout[:, fast], seg,
+                 names=settings["maneuver"]["fast_states"], score=x.score,
+                 title=f"Highest-scoring segment, episode {x.episode.id}")
+        save(figures.plot_trajectory_3d, "fig08_trajectory_ood_wind.png", ep.states[:, 9:12],
+             r.rollout[:, 9:12], title=f"3-D trajectory, wind-OOD episode {ep.id}")
+        if r.gate is not None:
+            k = ~np.isnan(r.gate[:, 0])
+            save(figures.plot_gate_heatmap, "fig13_gate_heatmap.png", ep.t[k], r.gate[k],
+                 title=f"Gate, wind-OOD episode {ep.id}")
+        if wind.coverage is not None:
+            nominal, observed = wind.coverage
+            save(figures.plot_reliability, "fig11_reliability_ood_wind.png", nominal,
+                 {"ood_wind": observed})
+    grouped = {s: {g: res.metrics[f"{s}/rmse_{g}"] for g in STATE_GROUPS}
+               for s, res in results.items()}
+    save(figures.plot_grouped_rmse, "fig05_grouped_rmse.png", grouped)
+    curves = {s: np.array([h["rmse"] for h in res.horizons]) for s, res in results.items()
+              if res.horizons}
+    if curves:
+        n = min(len(c) for c in curves.values())
+        save(figures.plot_horizon_error, "fig09_horizon_error.png",
+             np.arange(1, n + 1) * net.dt, {s: c[:n] for s, c in curves.items()})
+    if net.probabilistic and "test" in results:
+        r = _pick(results["test"], fig_cfg["id_episode"])
+        k = ~np.isnan(r.one_step[:, 0])
+        assert r.one_step_std is not None
+        save(figures.plot_one_step_intervals, "fig10_one_step_intervals.png", r.episode.t[k],
+             r.episode.states[k][:, shown], r.one_step[k][:, shown],
+             r.one_step_std[k][:, shown], gaussian_z(settings["uncertainty"]["mpiw_coverage"]),
+             names=names, title=f"One-step means with 95 % intervals, episode {r.episode.id}")
+    return written
+
+
+def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
+                    subsets: Sequence[str], diagnostic: Sequence[str],
+                    figure_paths: Sequence[Path]) -> str:
+    """``report.md``: the run's tables (SPEC §4) and its figures."""
+    def f(key: str, fmt: str = ".6g") -> str:
+        v = metrics.get(key)
+        return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+    label = {s: s + (" (stored-noise diagnostic control)" if s in diagnostic else "")
+             for s in subsets}
+    lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`", "",
+             "## One-step and rollout (Table 5)", "",
+             "| subset | one-step RMSE (norm.) | velocity m/s | rates rad/s | attitude rad | "
+             "position m | rollout pos. RMSE m | (JSBSim ref.) | 20 s RMSE | diverged |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for s in subsets:
+        lines.append(f"| {label[s]} | {f(f'{s}/one_step_rmse')} | "
+                     f"{f(f'{s}/rmse_velocity_mps')} | {f(f'{s}/rmse_rates_radps')} | "
+                     f"{f(f'{s}/rmse_attitude_rad')} | {f(f'{s}/rmse_position_m')} | "
+                     f"{f(f'{s}/rollout_pos_rmse_m', '.2f')} | "
+                     f"{f(f'{s}/rollout_pos_rmse_m_jsb', '.2f')} | "
+                     f"{f(f'{s}/rollout_rmse@20s')} | {f(f'{s}/diverged_episodes', '.0f')} |")
+    hs = [k.split("@")[1] for k in metrics if k.startswith(f"{subsets[0]}/rollout_rmse@")]
+    if hs:
+        lines += ["", "## Horizon-wise rollout RMSE over [0, h] (Table 7)", "",
+                  "| subset | " + " | ".join(hs) + " |", "|---|" + "---|" * len(hs)]
+        for s in subsets:
+            lines.append(f"| {label[s]} | " + " | ".join(f(f"{s}/rollout_rmse@{h}")
+                                                       for h in hs) + " |")
+    if any(k.endswith("/picp95") for k in metrics):
+        lines += ["", "## One-step uncertainty (Table 8)", "",
+                  "| subset | NLL | PICP90 | PICP95 | MPIW95 (norm.) | calibration error |",
+                  "|---|---|---|---|---|---|"]
+        for s in subsets:
+            lines.append(f"| {label[s]} | {f(f'{s}/nll')} | {f(f'{s}/picp90')} | "
+                         f"{f(f'{s}/picp95')} | {f(f'{s}/mpiw95')} | "
+                         f"{f(f'{s}/calibration_error')} |")
+    lines += ["", "## High-maneuver segments", "",
+              "| subset | segments | samples | seconds | fast-state RMSE mean | SD |",
+              "|---|---|---|---|---|---|"]
+    for s in subsets:
+        lines.append(f"| {label[s]} | {f(f'{s}/maneuver_segments', '.0f')} | "
+                     f"{f(f'{s}/maneuver_samples', '.0f')} | {f(f'{s}/maneuver_seconds', '.2f')}"
+                     f" | {f(f'{s}/fast_state_rmse_mean')} | {f(f'{s}/fast_state_rmse_sd')} |")
+    if "gate/lambda" in metrics:
+        lines += ["", "## Gate", "", f"lambda: {f('gate/lambda')} (initial "
+                  f"{f('gate/lambda_init')})", "",
+                  "| subset | " + " | ".join(f"g_{n} mean" for n in STATE_NAMES[:6]) + " |",
+                  "|---|" + "---|" * 6]
+        for s in subsets:
+            lines.append(f"| {label[s]} | " + " | ".join(
+                f(f"{s}/gate_mean_{n}", ".3f") for n in STATE_NAMES[:6]) + " |")
+    lines += ["", "## Cost", "", f"parameters {f('cost/params', '.0f')}; one-step "
+              f"{f('cost/one_step_ms_b256', '.3f')} ms at batch 256, "
+              f"{f('cost/one_step_ms_b1', '.3f')} ms at batch 1; rollout "
+              f"{f('cost/rollout_ms_per_step', '.3f')} ms per step; device "
+              f"{metrics.get('cost/device', '?')}", "", "## Figures", ""]
+    lines += [f"![{p.stem}](figures/{p.name})" for p in figure_paths]
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
+                 subsets: Sequence[str] | None = None, data_root: str | None = None,
+                 out_dir: str | Path | None = None) -> dict[str, Any]:
+    """Evaluate a run on `subsets` (default: settings['subsets']) and write its report."""
+    run_dir = Path(run_dir)
+    cfg, module, ckpt = load_run(run_dir)
+    net = module.net
+    root = data_root or cfg.data.root
+    wanted = list(subsets or settings["subsets"])
+    dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
+    history = int(cfg.data.history)
+    out = Path(out_dir) if out_dir is not None else run_dir / "eval"
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
+                               "run/checkpoint": str(ckpt), "data/root": str(root)}
+    results: dict[str, SubsetResult] = {}
+    for s in wanted:
+        log.info("evaluating %s on %s", cfg.name, s)
+        results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings)
+        metrics.update(results[s].metrics)
+    lam = net.physics_coefficient
+    if lam is not None:
+        metrics["gate/lambda"] = float(lam)
+        metrics["gate/lambda_init"] = float(module.hparams["net"].get("lambda_init", 1.0))
+    metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"]))
+    metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+               for k, v in metrics.items()}
+    atomic_write_json(out / "metrics.json", metrics)
+    atomic_write_text(out / "per_episode.csv",
+                      _csv([e.row for r in results.values() for e in r.episodes]))
+    atomic_write_text(out / "horizons.csv", _csv([h for r in results.values() for h in r.horizons]))
+    atomic_write_text(out / "segments.csv",
+                      _csv([row for r in results.values() for row in r.segment_rows]))
+    if any(r.coverage is not None for r in results.values()):
+        rows = [{"subset": s, "nominal": float(n), "observed": float(o)}
+                for s, r in results.items() if r.coverage is not None
+                for n, o in zip(*r.coverage)]
+        atomic_write_text(out / "calibration.csv", _csv(rows))
+    paths: list[Path] = []
+    if settings["figures"]["enabled"]:
+        paths = write_figures(results, net, settings, out / "figures")
+        log_figures_to_tensorboard(run_dir, paths)
+    atomic_write_text(out / "report.md", report_markdown(
+        run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths))
+    return metrics
+
+
+def log_figures_to_tensorboard(run_dir: Path, paths: Sequence[Path]) -> None:
+    """Add each PNG to the run's TensorBoard log (tag ``eval/<figure name>``)."""
+    from matplotlib.image import imread
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(log_dir=str(run_dir / "tensorboard"))
+    try:
+        for p in paths:
+            image = imread(p)[..., :3]  # (H, W, 3) float in [0, 1]
+            writer.add_image(f"eval/{p.stem}", image, dataformats="HWC")
+    finally:
+        writer.close()
