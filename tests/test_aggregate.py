@@ -239,7 +239,8 @@ def test_single_seed_variant_diverged_value_and_fallback_seed(tmp_path: Path) ->
 def test_no_reference_variant_still_aggregates(tmp_path: Path) -> None:
     for i, s in enumerate(SEEDS[:2]):
         write_run(tmp_path / f"E2-{s}", "E2", s, run_metrics("E2", i))
-    res = aggregate(tmp_path, metrics=["test/one_step_rmse"])
+    res = aggregate(tmp_path, metrics="test/one_step_rmse")  # one key, not its characters
+    assert [r["metric"] for r in res["rows"]] == ["test/one_step_rmse"]
     assert res["differences"]["test/one_step_rmse"] == {}
     assert "Reference variant E5 has no evaluated run" in res["files"]["md"].read_text()
 

@@ -262,7 +262,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
     Args:
         root: folder searched for run folders (see `find_runs`).
         out_dir: where the outputs go (default: `root`).
-        metrics: metric keys of ``eval/metrics.json`` to summarise.
+        metrics: metric keys of ``eval/metrics.json`` to summarise (a single string is
+            one key).
         reference: variant subtracted in the paired differences (SPEC §4: E5).
         confidence: level of the Student t intervals (SPEC §4: 0.95).
         representative_seed: seed of Table 9 and Figure 12 (the paper's 42); if no run has
@@ -285,6 +286,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
             requested metric holds a non-numeric value.
         ValueError: for an empty `metrics` or a confidence outside (0, 1).
     """
+    if isinstance(metrics, str):  # one key, not its characters
+        metrics = [metrics]
     if not metrics:
         raise ValueError("aggregate needs at least one metric key, got an empty list")
     if not 0.0 < confidence < 1.0:
