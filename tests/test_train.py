@@ -230,12 +230,10 @@ def test_config_errors_are_caught_before_training(cfg, override: str, message: s
 
 
 def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
-    from tests.conftest import TINY_DATASET
-
     cmd = [sys.executable, str(ROOT / "train.py"), "-m", "experiment=E1", "seed=1,2",
-           f"data.root={tiny_root}", *[f"data.generator.{o}" for o in TINY_DATASET],
-           "budget=smoke", "eval=false", f"paths.log_dir={tmp_path}",
+           f"data.root={tiny_root}", "eval=false", f"paths.log_dir={tmp_path}",
            "trainer.enable_progress_bar=false"]
     subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300)
-    folders = sorted(p.parent for p in tmp_path.glob("multirun/*/*/metrics.json"))
-    assert [f.name for f in folders] == ["experiment=E1,seed=1", "experiment=E1,seed=2"]
+    folders = sorted(p.parent.name for p in tmp_path.glob("multirun/*/*/metrics.json"))
+    assert folders == ["eval=False,experiment=E1,seed=1,trainer.enable_progress_bar=False",
+                       "eval=False,experiment=E1,seed=2,trainer.enable_progress_bar=False"]

@@ -14,7 +14,6 @@ import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import MissingMandatoryValue
 
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
@@ -64,12 +63,12 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
     if encoder is not None and encoder.get("name") not in ENCODERS:
         raise ConfigError(f"model.net.encoder.name={encoder.get('name')!r} is not known; "
                           f"choose one of {sorted(ENCODERS)} (model/encoder=<name>)")
-    try:
-        init_from = cfg.init_from
-    except MissingMandatoryValue:
-        raise ConfigError(f"{cfg.name} starts from a trained E7 run: train it first "
-                          "(python train.py experiment=E7) and pass init_from=<E7 run folder "
-                          "or checkpoint>") from None
+    init_from = cfg.get("init_from")
+    needs = cfg.get("init_required")
+    if needs and init_from is None:
+        raise ConfigError(f"{cfg.name} starts from a trained {needs} run: train it first "
+                          f"(python train.py experiment={needs}) and pass init_from=<its run "
+                          "folder or checkpoint>")
     if init_from is not None:
         checkpoint_file(init_from, "init_from")
     schedule = make_schedule(cfg)
@@ -92,11 +91,15 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
 def load_weights(module: DynamicsModule, path: Path) -> None:
     """Copy a checkpoint's network weights (and its normalisation) into `module`."""
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    hint = f"init_from={path}: its network does not match this experiment's"
+    try:
+        missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
+    except RuntimeError as err:  # shape mismatches
+        raise ConfigError(f"{hint} ({str(err).splitlines()[1].strip()}); E8 must start from "
+                          "an E7 run") from None
     if unexpected or [m for m in missing if m.startswith("net.")]:
-        raise ConfigError(f"init_from={path}: its network does not match this experiment's "
-                          f"(missing {missing[:5]}, unexpected {unexpected[:5]}); E8 must start "
-                          "from an E7 run")
+        raise ConfigError(f"{hint} (missing {missing[:5]}, unexpected {unexpected[:5]}); E8 "
+                          "must start from an E7 run")
 
 
 def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:

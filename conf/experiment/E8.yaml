@@ -6,5 +6,5 @@ defaults:
   - override /model/encoder: fno
   - override /schedule: finetune
 name: E8
-init_from: ???
+init_required: E7   # init_from=E7_RUN_DIR is mandatory
 trainer: {max_epochs: 10}
