@@ -9,6 +9,7 @@ defaults:
   - trainer: default
   - callbacks: default
   - budget: full
+  - evaluation: default
   - experiment: null
   - sweep: null
   - override hydra/job_logging: default

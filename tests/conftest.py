@@ -51,6 +51,8 @@ def cfg(tiny_root: Path, tmp_path: Path) -> Callable[..., DictConfig]:
             "trainer.accelerator=cpu",
             "trainer.enable_progress_bar=false",
             "eval=false",
+            "evaluation.cost.repeats=2",
+            "evaluation.cost.warmup=1",
             f"paths.output_dir={tmp_path / 'run'}",
             *overrides,
         )

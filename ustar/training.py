@@ -160,4 +160,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics["run/seed"] = int(cfg.seed)
     atomic_write_json(out / "metrics.json", metrics)
     log.info("metrics written to %s", out / "metrics.json")
+    if cfg.eval:  # the full evaluation protocol (SPEC §4) into RUN_DIR/eval/
+        from ustar.eval.run import evaluate_run
+
+        evaluated = evaluate_run(out, to_plain(cfg.evaluation))
+        metrics.update(evaluated)  # the protocol's values (every window) win
+        atomic_write_json(out / "metrics.json", metrics)
     return metrics

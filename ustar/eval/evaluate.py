@@ -178,8 +178,7 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
 
     # -- derivative consistency: FD of the one-step sequence vs FD of the clean sequence --
     d_err = []
-    for ep, mean in zip(episodes, per_ep(pred["mean"])):
-        truth = ep.states[history:]
+    for mean, truth in zip(per_ep(pred["mean"]), per_ep(pred["target"])):
         d_err.append(state_derivatives(mean, dt) - state_derivatives(truth, dt))
     d_err_all = np.concatenate(d_err)
     for g, idx in STATE_GROUPS.items():

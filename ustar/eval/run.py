@@ -230,7 +230,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         metrics.update(results[s].metrics)
     lam = net.physics_coefficient
     if lam is not None:
-        metrics["gate/lambda"] = float(lam)
+        metrics["gate/lambda"] = float(lam.detach())
         metrics["gate/lambda_init"] = float(module.hparams["net"].get("lambda_init", 1.0))
     metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"]))
     metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)

@@ -1,0 +1,144 @@
+"""The evaluation protocol end to end: oracle and blow-up models, a trained run, eval.py."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import Tensor, nn
+
+from tests.conftest import compose_train
+from ustar.data.episodes import load_dataset
+from ustar.data.normalization import fit_statistics
+from ustar.eval.evaluate import evaluate_subset, rollout_episodes
+from ustar.models.predictor import Normalizer
+from ustar.training import run
+from ustar.types import Prediction
+from ustar.utils.build import to_plain
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def settings() -> dict:
+    return to_plain(compose_train("paths.output_dir=/unused").evaluation)
+
+
+@pytest.fixture(scope="module")
+def episodes(tiny_root: Path) -> dict:
+    return load_dataset(tiny_root).by_subset
+
+
+class Oracle(nn.Module):
+    """Returns the recorded next state of whatever state it is shown (looked up exactly)."""
+
+    probabilistic = False
+    physics_coefficient = None
+
+    def __init__(self, eps: list, dt: float, blow_up_mps: float = 0.0) -> None:
+        super().__init__()
+        self.dt = dt
+        self.norm = Normalizer()
+        self.norm.set(fit_statistics(eps, 50))
+        self.weight = nn.Parameter(torch.zeros(1))
+        self.blow_up = blow_up_mps
+        self.next = {}
+        for e in eps:
+            x = torch.from_numpy(e.states).float()
+            for k in range(len(x) - 1):
+                self.next[x[k].numpy().tobytes()] = x[k + 1]
+
+    def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
+        current = states[:, -1]
+        mean = torch.stack([self.next[row.numpy().tobytes()] if self.blow_up == 0 else row
+                            for row in current])
+        if self.blow_up:
+            mean = mean.clone()
+            mean[:, 0] += self.blow_up
+        return Prediction(mean=mean)
+
+
+def test_oracle_gives_zero_error(episodes, settings) -> None:
+    eps = episodes["test"]
+    result = evaluate_subset(Oracle(eps, 0.02), "test", eps, 50, settings)
+    m = result.metrics
+    assert m["test/one_step_rmse"] == 0.0
+    assert m["test/rmse_position_m"] == 0.0
+    assert m["test/deriv_rmse_velocity"] == 0.0
+    assert m["test/diverged_episodes"] == 0.0
+    # the rollout runs in float32: exact up to rounding
+    assert m["test/rollout_pos_rmse_m"] < 1e-3
+    assert m["test/rollout_rmse@2s"] < 1e-5
+    # JSBSim's own position and the kinematic reference agree to millimetres
+    assert m["test/position_reference_gap_m"] < 0.01
+    assert abs(m["test/rollout_pos_rmse_m_jsb"] - m["test/position_reference_gap_m"]) < 1e-3
+    assert len(result.horizons) == 201 - 50
+
+
+def test_blow_up_is_marked_diverged_at_the_right_step(episodes, settings) -> None:
+    eps = episodes["test"]
+    # u grows 20 m/s per step from ~51 m/s: the 5th prediction passes the 150 m/s bound
+    net = Oracle(eps, 0.02, blow_up_mps=20.0)
+    rolls = rollout_episodes(net, eps, 50)
+    first = [int(np.argmax(np.abs(r[:, 0]) > 150)) for r in rolls]
+    result = evaluate_subset(net, "test", eps, 50, settings)
+    assert result.metrics["test/diverged_episodes"] == len(eps)
+    for ep_result, k in zip(result.episodes, first):
+        u0 = float(np.float32(ep_result.episode.states[49, 0]))
+        assert k == 49 + int(np.floor((150.0 - u0) / 20.0)) + 1
+        assert ep_result.diverged_at == k
+        assert ep_result.row["diverged_at_s"] == pytest.approx(ep_result.episode.t[k])
+        assert np.isnan(ep_result.rollout[k:]).all() and np.isfinite(ep_result.rollout[:k]).all()
+
+
+def test_trained_run_is_evaluated_with_every_output(cfg, tmp_path: Path) -> None:
+    c = cfg("experiment=E5", "eval=true", f"paths.output_dir={tmp_path / 'run'}")
+    metrics = run(c)
+    out = tmp_path / "run" / "eval"
+    saved = json.loads((out / "metrics.json").read_text())
+    for s in ("test", "ood_wind", "ood_param", "ood_delay", "ood_noise"):
+        for key in ("one_step_rmse", "rmse_velocity_mps", "rmse_rates_radps",
+                    "rmse_attitude_rad", "rmse_position_m", "rmse_q", "deriv_rmse_velocity",
+                    "rollout_pos_rmse_m", "rollout_pos_rmse_m_jsb", "rollout_rmse@0.5s",
+                    "rollout_err@2s", "diverged_episodes", "maneuver_segments",
+                    "nll", "picp90", "picp95", "mpiw95", "calibration_error",
+                    "gate_mean_w", "gate_sd_w", "gate_min_w", "residual_fraction_q",
+                    "gate_wind_change_u", "gate_spearman_wind_w"):
+            assert f"{s}/{key}" in saved, f"{s}/{key}"
+        assert 0.0 <= saved[f"{s}/picp95"] <= 1.0
+    assert saved["gate/lambda_init"] == 1.0
+    assert saved["cost/one_step_ms_b256"] > 0 and saved["cost/params"] > 0
+    assert metrics["test/picp95"] == saved["test/picp95"]  # merged into the run's metrics
+    for name in ("per_episode.csv", "horizons.csv", "segments.csv", "calibration.csv"):
+        assert (out / name).read_text().count("\n") > 1
+    pngs = sorted((out / "figures").glob("*.png"))
+    assert {p.name[:5] for p in pngs} >= {"fig03", "fig04", "fig05", "fig06", "fig08", "fig09",
+                                         "fig10", "fig11", "fig13"}
+    assert all(p.read_bytes()[:8] == PNG for p in pngs)
+    report = (out / "report.md").read_text()
+    assert "ood_noise (stored-noise diagnostic control)" in report
+    assert "fig05_grouped_rmse.png" in report
+    assert list((tmp_path / "run" / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_eval_cli_subset_and_aggregate(cfg, tmp_path: Path) -> None:
+    for seed in (1, 2):
+        run(cfg("experiment=E2", "eval=true", f"seed={seed}",
+                f"paths.output_dir={tmp_path / 'multi' / f'seed{seed}'}"))
+    run_dir = tmp_path / "multi" / "seed1"
+    subprocess.run([sys.executable, str(ROOT / "eval.py"), f"run={run_dir}", "subset=ood_wind",
+                    "evaluation.cost.repeats=2", f"paths.log_dir={tmp_path / 'logs'}"], check=True, cwd=ROOT,
+                   capture_output=True, timeout=300)
+    partial = json.loads((run_dir / "eval/subset=ood_wind/metrics.json").read_text())
+    assert "ood_wind/one_step_rmse" in partial and "test/one_step_rmse" not in partial
+    subprocess.run([sys.executable, str(ROOT / "eval.py"), f"aggregate={tmp_path / 'multi'}",
+                    f"paths.log_dir={tmp_path / 'logs'}"], check=True, cwd=ROOT,
+                   capture_output=True, timeout=300)
+    summary = (tmp_path / "multi" / "summary.csv").read_text()
+    assert "E2,test/one_step_rmse,2" in summary
