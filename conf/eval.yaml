@@ -6,12 +6,12 @@ defaults:
   - _self_
   - paths: default
   - evaluation: default
+  - data: null     # data=px4: converted real flights (conf/data/px4.yaml)
   - override hydra/job_logging: default
 
 run: null          # a training run folder (config.yaml + checkpoints/)
 aggregate: null    # a folder holding evaluated runs (a multirun folder)
 subset: null       # a subset name or a list; null: evaluation.subsets
-data: null         # null: the run's own dataset; data=px4 for converted real flights
 
 hydra:
   run:
