@@ -160,3 +160,170 @@ def test_ood_noise_differs_from_test_only_in_observation_noise():
             assert np.array_equal(a[key], b[key]), key
     diff = {k for k in pa if pa[k] != pb[k]}
     assert diff == {"episode_id", "subset", "noise_multiplier"}
+
+
+# ------------------------------------------------------------------ backlash compensation
+#: (channel, sign of the scale's input, recorded JSBSim surface)
+SURFACES = (("elevator", 1.0, "fcs/elevator-pos-rad"),
+            ("aileron", 1.0, "fcs/left-aileron-pos-rad"),
+            ("aileron", -1.0, "fcs/right-aileron-pos-rad"),
+            ("rudder", 1.0, "fcs/rudder-pos-rad"))
+#: Steps after each reversal of an ideal surface that are not checked. 3 steps (60 ms): the
+#: elevator's lag resync holds the surface for one step where that costs least, and an
+#: aileron doublet reversal (0.06 rad plus the 0.005 rad band at 1.57 rad/s) takes 2-3
+#: rate-limited steps in which the surface cannot physically keep up.
+SETTLE_STEPS = 3
+TOL_DEG = 0.05          # each surface vs its ideal, outside the settling steps
+MEAN_TOL_DEG = 0.02     # mean error over the last 10 s: nothing stuck off the command
+#: One command drives two mirrored ailerons with 15/20 deg scales, so their band edges sit
+#: at different commands: the compensation makes the effective aileron (all the c172x
+#: aerodynamics read) exact and leaves each aileron half a band x 5/35 = 0.0205 deg off
+#: while it moves. Their mean |error| is bounded by that, not by MEAN_TOL_DEG.
+SPLIT_DEG = np.degrees(0.5 * 0.005 * 5.0 / 35.0)
+
+
+def chain_of(spec: dict, channel: str, sign: float) -> actuators.SurfaceChain:
+    return actuators.SurfaceChain.from_spec(spec["actuators"][channel], spec["dt"], sign)
+
+
+def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -> dict:
+    """Per surface (and the effective aileron): error vs the ideal surface [deg], the
+    settled mask, the last-10-s mask, and the chain model's error vs JSBSim [rad]."""
+    cols, params = sim.simulate_episode(spec, episode_id, overrides,
+                                        extra_reads=tuple(s for _, _, s in SURFACES))
+    trim, d, t = params["trim"], params["delay_steps"], cols["t"]
+    out, masks = {}, []
+    for channel, sign, surface in SURFACES:
+        chain = chain_of(spec, channel, sign)
+        x0 = float(chain.control(np.array([trim[channel]]))[0])
+        delayed = np.concatenate([np.full(d, trim[channel]), cols[channel][:len(t) - d]])
+        pos = cols[f"jsbsim:{surface}"][1:]     # row k+1 is the surface after command k
+        ideal = chain.simulate(delayed, x0, hysteresis=False)[:-1]
+        model = chain.simulate(cols[f"{channel}_applied"], x0)[:-1]
+        settled = settled_mask(chain, delayed, x0)[:-1]
+        masks.append(settled)
+        out[surface] = {"err": np.degrees(pos - ideal), "settled": settled,
+                        "model": np.abs(model - pos).max()}
+    left, right = out["fcs/left-aileron-pos-rad"], out["fcs/right-aileron-pos-rad"]
+    out["effective-aileron"] = {"err": 0.5 * (left["err"] - right["err"]),
+                                "settled": masks[1] & masks[2], "model": 0.0}
+    for v in out.values():
+        v["last"] = t[1:] > t[-1] - 10.0
+    return out
+
+
+def settled_mask(chain: actuators.SurfaceChain, cmd: np.ndarray, x0: float) -> np.ndarray:
+    """False for SETTLE_STEPS after each reversal of the ideal surface and after each step
+    where the ideal itself moves at the rate limit (the surface cannot add the band)."""
+    ideal = chain.ideal(chain.control(cmd), x0)
+    s = actuators.motion_direction(ideal, x0)
+    events = np.diff(s, prepend=0.0) != 0.0
+    if chain.rate_limit_radps:
+        events |= np.abs(np.diff(ideal, prepend=x0)) >= chain.rate_limit_radps * chain.dt * 0.999
+    settled = np.ones(len(cmd), bool)
+    for r in np.flatnonzero(events):
+        settled[r:r + SETTLE_STEPS] = False
+    return settled
+
+
+def first_episode_with(spec: dict, profile: str) -> int:
+    """The first default episode that flies `profile` (parameters only, no simulation)."""
+    from ustar.data.generation import sampling
+    for i in range(100):
+        if sampling.sample_params(spec, i, sampling.streams(spec, i))["profile"]["name"] == profile:
+            return i
+    raise AssertionError(profile)
+
+
+@pytest.fixture(scope="module")
+def spec40() -> dict:
+    return spec_with()
+
+
+def test_chain_model_reproduces_jsbsim_surfaces_with_and_without_compensation(spec10):
+    """The reference for 'ideal' is the chain model: it must be JSBSim's FCS exactly."""
+    spec_off = to_spec(spec10)
+    spec_off["actuators"]["compensate_backlash"] = False
+    for spec, episode in ((spec_off, 1), (spec_off, 3), (to_spec(spec10), 1)):
+        errs = surface_errors(spec, episode)
+        for surface, e in errs.items():
+            assert e["model"] < 1e-12, (episode, surface, e["model"])
+    off = surface_errors(spec_off, 3)  # and without compensation the surfaces hang in the band
+    assert np.abs(off["fcs/elevator-pos-rad"]["err"]).max() > 1.0
+    assert np.abs(off["fcs/left-aileron-pos-rad"]["err"]).max() > 0.1
+
+
+@pytest.mark.parametrize("profile", ["elevator_doublet", "aileron_doublet", "rudder_doublet",
+                                     "throttle_step", "multi_axis_chirp", "delayed_chirp"])
+def test_every_surface_follows_its_ideal_surface(spec40, profile):
+    overrides = None
+    if profile == "delayed_chirp":
+        profile, overrides = "multi_axis_chirp", {"delay_steps": 9}
+    episode = first_episode_with(spec40, profile)
+    for surface, e in surface_errors(to_spec(spec40), episode, overrides).items():
+        err, last = e["err"], e["last"]
+        assert np.abs(err[e["settled"]]).max() < TOL_DEG, (surface, np.abs(err).argmax())
+        assert abs(err[last].mean()) < MEAN_TOL_DEG, surface        # never stuck off-trim
+        bound = SPLIT_DEG + 2e-3 if "left" in surface or "right" in surface else MEAN_TOL_DEG
+        assert np.abs(err[last]).mean() < bound, surface
+
+
+def test_surfaces_follow_synthetic_commands_without_jsbsim():
+    """compensate + the chain model as plant: steps, reversals, chirp, rate-limit swings."""
+    spec = spec_with()
+    t = np.arange(2001) * spec["dt"]
+    rng = np.random.default_rng(3)
+    base = -0.09
+    cmd = base + 0.01 * np.sin(2 * np.pi * 0.3 * t) + 0.3 * np.sign(np.sin(2 * np.pi * 0.2 * t)) \
+        * (t > 2) + 0.05 * np.sin(2 * np.pi * (0.1 + 0.04 * t) * t) * (t > 20) \
+        + 0.001 * rng.standard_normal(len(t)).cumsum() * 0.1
+    for channel, signs in (("elevator", (1.0,)), ("aileron", (1.0, -1.0))):
+        chains = [chain_of(spec, channel, s) for s in signs]
+        written = actuators.compensate(cmd, chains, base, spec["actuators"]["settle_tol_rad"])
+        assert np.all(np.abs(written) <= 1.0) and np.abs(written - cmd).max() < 0.6
+        for ch in chains:
+            x0 = float(ch.control(np.array([base]))[0])
+            err = np.degrees(ch.simulate(written, x0) - ch.simulate(cmd, x0, hysteresis=False))
+            settled = settled_mask(ch, cmd, x0)
+            bound = TOL_DEG if channel == "elevator" else 2 * SPLIT_DEG + 1e-3
+            assert np.abs(err[settled]).max() < bound, (channel, ch.sign)
+            raw = np.degrees(ch.simulate(cmd, x0) - ch.simulate(cmd, x0, hysteresis=False))
+            assert np.abs(raw).max() > 3 * bound   # uncompensated it would fail
+
+
+def test_actuator_config_matches_c172x_xml(spec10):
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    import jsbsim
+    root = ET.parse(Path(jsbsim.get_default_root_dir()) / "aircraft/c172x/c172x.xml").getroot()
+    fcs = root.find("flight_control")
+
+    def named(tag: str, name: str) -> ET.Element:
+        return next(e for e in fcs.iter(tag) if e.get("name") == name)
+
+    def num(el: ET.Element, path: str) -> float:
+        found = el.find(path)
+        return 0.0 if found is None else float(found.text)
+
+    act = spec10["actuators"]
+    for surface, scale, actuator in (("elevator", "fcs/elevator-control", "fcs/elevator-actuator"),
+                                     ("aileron", "fcs/left-aileron-control",
+                                      "fcs/left-aileron-actuator"),
+                                     ("rudder", "fcs/rudder-control", None)):
+        sc = named("aerosurface_scale", scale)
+        assert [num(sc, "range/min"), num(sc, "range/max")] == act[surface]["range_deg"]
+        assert num(sc, "gain") == actuators.DEG_GAIN
+        if actuator is None:
+            assert act[surface]["hysteresis_width_rad"] == 0.0 and act[surface]["clip_rad"] is None
+            continue
+        a = named("actuator", actuator)
+        for key, path in (("lag_per_s", "lag"), ("rate_limit_radps", "rate_limit"),
+                          ("hysteresis_width_rad", "hysteresis_width"), ("bias_rad", "bias")):
+            assert num(a, path) == act[surface][key], (surface, key)
+        assert [num(a, "clipto/min"), num(a, "clipto/max")] == act[surface]["clip_rad"]
+    right = named("actuator", "fcs/right-aileron-actuator")
+    left = named("actuator", "fcs/left-aileron-actuator")
+    assert ET.tostring(right.find("clipto")) == ET.tostring(left.find("clipto"))
+    assert named("aerosurface_scale", "fcs/right-aileron-control").find("input").text.strip() \
+        == "-fcs/roll-trim-sum"

@@ -174,6 +174,8 @@ def test_verify_cli_names_the_problem_and_fails(small_root, tmp_path):
     ("subsets.val.first_id=30", r"subsets\.val\.first_id=30: ids 30\.\.37 overlap subset 'train'"),
     ("perturbation.u_mps.sd=-0.5", r"perturbation\.u_mps\.sd=-0\.5: out of range"),
     ("subsets.ood_noise.count=11", r"subsets\.ood_noise\.count=11: more episodes than stream_from='test'"),  # noqa: E501
+    ("actuators.elevator.lag_per_s=-60", r"actuators\.elevator\.lag_per_s=-60: out of range"),
+    ("actuators.aileron.lag_per_s=60", r"actuators\.aileron\.rate_limit_radps=1\.57: a lag and a rate limit before one hysteresis are not supported"),  # noqa: E501
 ])
 def test_every_bad_range_is_rejected_before_simulation(override, pattern, monkeypatch, tmp_path):
     cfg = compose_dataset_config([override])

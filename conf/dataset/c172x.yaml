@@ -48,10 +48,17 @@ profiles:                 # one drawn uniformly per episode; kind: doublet | ste
     f1_hz: 1.5
     sweep_s: 20.0         # linear sweep f0 -> f1, repeated; starts at profile_timing.start_s
 
-actuators:                # c172x.xml facts for the inverse-backlash compensation (notes)
-  compensate_backlash: true
-  elevator: {hysteresis_width_rad: 0.05, range_deg: [-28.0, 23.0], bias_rad: 0.002}
-  aileron: {hysteresis_width_rad: 0.005, range_deg: [-20.0, 15.0]}   # each wing; right is mirrored
+actuators:                # c172x.xml <flight_control> facts (tests compare them with the XML)
+  compensate_backlash: true       # make each surface follow the ideal surface (docs/data.md)
+  settle_tol_rad: 2.0e-4          # the lag's one-step resync is taken once |d ideal| <= this
+  # per surface: aerosurface_scale range, then FGActuator: lag, rate limit, hysteresis,
+  # bias, clip (0 / null = absent). The right aileron is the left one on the negated command.
+  elevator: {range_deg: [-28.0, 23.0], lag_per_s: 60.0, rate_limit_radps: 0.0,
+             hysteresis_width_rad: 0.05, bias_rad: 0.002, clip_rad: [-0.34, 0.34]}
+  aileron: {range_deg: [-20.0, 15.0], lag_per_s: 0.0, rate_limit_radps: 1.57,
+            hysteresis_width_rad: 0.005, bias_rad: 0.0, clip_rad: [-0.35, 0.26]}
+  rudder: {range_deg: [-16.0, 16.0], lag_per_s: 0.0, rate_limit_radps: 0.0,
+           hysteresis_width_rad: 0.0, bias_rad: 0.0, clip_rad: null}   # no actuator
 
 noise:                    # SPEC §1.4: obs = state + N(0, (m * sd)^2)
   sd: {velocity_mps: 0.1, rates_radps: 0.005, attitude_rad: 0.005, position_m: 0.5}

@@ -211,26 +211,29 @@ def command_sequences(spec: dict[str, Any], params: dict[str, Any], trim: dict[s
     return cmd, applied, base
 
 
-def _backlash(fdm: Any, spec: dict[str, Any], applied: np.ndarray,
-              base: np.ndarray) -> np.ndarray:
-    """Apply the inverse-backlash compensation to elevator and aileron (columns 0, 1)."""
+def surface_chains(spec: dict[str, Any]) -> dict[str, list[actuators.SurfaceChain]]:
+    """The c172x surface chains per control channel (elevator, aileron, rudder)."""
+    act, dt = spec["actuators"], float(spec["dt"])
+    return {"elevator": [actuators.SurfaceChain.from_spec(act["elevator"], dt)],
+            "aileron": [actuators.SurfaceChain.from_spec(act["aileron"], dt, 1.0),    # left
+                        actuators.SurfaceChain.from_spec(act["aileron"], dt, -1.0)],  # right
+            "rudder": [actuators.SurfaceChain.from_spec(act["rudder"], dt)]}
+
+
+def _backlash(spec: dict[str, Any], applied: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """Backlash compensation of the surface channels (columns 0-2; module actuators).
+
+    The chains start in the trimmed steady state of the trim command `base` (during the
+    trim JSBSim's actuators pass their input through; tests check the chain model).
+    """
     act = spec["actuators"]
     if not act["compensate_backlash"]:
         return applied
     out = applied.copy()
-    elev = act["elevator"]
-    # hysteresis output = surface position minus the actuator bias; input = the scale's output
-    inv = actuators.BacklashInverse(
-        elev["hysteresis_width_rad"], elev["range_deg"], [1.0],
-        y0=[fdm["fcs/elevator-pos-rad"] - elev.get("bias_rad", 0.0)],
-        x0=[fdm["fcs/elevator-control"]])
-    out[:, 0] = inv.run(applied[:, 0], float(base[0]))
-    ail = act["aileron"]
-    inv = actuators.BacklashInverse(
-        ail["hysteresis_width_rad"], ail["range_deg"], [1.0, -1.0],
-        y0=[fdm["fcs/left-aileron-pos-rad"], fdm["fcs/right-aileron-pos-rad"]],
-        x0=[fdm["fcs/left-aileron-control"], fdm["fcs/right-aileron-control"]])
-    out[:, 1] = inv.run(applied[:, 1], float(base[1]))
+    tol = float(act["settle_tol_rad"])
+    for i, chains in enumerate(surface_chains(spec).values()):
+        if any(c.hysteresis_width_rad for c in chains):
+            out[:, i] = actuators.compensate(applied[:, i], chains, float(base[i]), tol)
     return out
 
 
@@ -273,7 +276,7 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
     _perturb(fdm, spec, params, trim)
 
     cmd, delayed, base = command_sequences(spec, params, trim, t)
-    applied = _backlash(fdm, spec, delayed, base)
+    applied = _backlash(spec, delayed, base)
     written = applied.copy()
     written[:, 0] -= base[0]  # fcs/elevator-cmd-norm is added to the pitch trim
     wind = ou_wind(np.asarray(params["wind_mean_mps"]), np.asarray(params["wind_sd_mps"]),

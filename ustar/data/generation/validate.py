@@ -126,13 +126,7 @@ def validate_spec(spec: dict[str, Any], inertia_floor: float | None = None) -> N
             f0 = _number(f"{key}.f0_hz", prof.get("f0_hz"), 0.0, 0.5 / dt, strict_lo=True)
             _number(f"{key}.f1_hz", prof.get("f1_hz"), f0, 0.5 / dt)
             _number(f"{key}.sweep_s", prof.get("sweep_s"), 0.0, strict_lo=True)
-    act = spec["actuators"]
-    for surface in ("elevator", "aileron"):
-        _number(f"actuators.{surface}.hysteresis_width_rad",
-                act[surface]["hysteresis_width_rad"], 0.0)
-        lo, hi = _range(f"actuators.{surface}.range_deg", act[surface]["range_deg"])
-        if not lo < 0.0 < hi:
-            _fail(f"actuators.{surface}.range_deg", [lo, hi], "must straddle 0", "[min<0, max>0]")
+    _validate_actuators(spec["actuators"])
     sd = spec["noise"]["sd"]
     for group in STATE_GROUPS:
         _number(f"noise.sd.{group}", sd.get(group), 0.0)
@@ -143,6 +137,33 @@ def validate_spec(spec: dict[str, Any], inertia_floor: float | None = None) -> N
     _range("envelope.altitude_m", env["altitude_m"])
     _number("envelope.max_abs_phi_deg", env["max_abs_phi_deg"], 0.0, 180.0, strict_lo=True)
     _validate_subsets(spec, inertia_floor)
+
+
+def _validate_actuators(act: dict[str, Any]) -> None:
+    """The c172x surface chains (actuators.<surface>, see conf/dataset/c172x.yaml)."""
+    if not isinstance(act.get("compensate_backlash"), bool):
+        _fail("actuators.compensate_backlash", act.get("compensate_backlash"), "not a bool",
+              "true or false")
+    _number("actuators.settle_tol_rad", act.get("settle_tol_rad"), 0.0)
+    for surface in ("elevator", "aileron", "rudder"):
+        key = f"actuators.{surface}"
+        block = act.get(surface)
+        if not isinstance(block, dict):
+            _fail(key, block, "missing", "a mapping with range_deg, lag_per_s, "
+                  "rate_limit_radps, hysteresis_width_rad, bias_rad, clip_rad")
+        lo, hi = _range(f"{key}.range_deg", block.get("range_deg"))
+        if not lo < 0.0 < hi:
+            _fail(f"{key}.range_deg", [lo, hi], "must straddle 0", "[min<0, max>0]")
+        lag = _number(f"{key}.lag_per_s", block.get("lag_per_s"), 0.0)
+        rate = _number(f"{key}.rate_limit_radps", block.get("rate_limit_radps"), 0.0)
+        width = _number(f"{key}.hysteresis_width_rad", block.get("hysteresis_width_rad"), 0.0)
+        _number(f"{key}.bias_rad", block.get("bias_rad"))
+        if block.get("clip_rad") is not None:
+            _range(f"{key}.clip_rad", block["clip_rad"])
+        if lag and rate and width:
+            _fail(f"{key}.rate_limit_radps", rate, "a lag and a rate limit before one "
+                  "hysteresis are not supported by the compensation",
+                  "0 when lag_per_s > 0 (or hysteresis_width_rad 0)")
 
 
 def _validate_subsets(spec: dict[str, Any], inertia_floor: float | None) -> None:
