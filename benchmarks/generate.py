@@ -35,17 +35,22 @@ def main(overrides: list[str]) -> None:
     spec = to_spec(cfg)
     n_eps = sum(s["count"] for s in spec["subsets"].values())
     steps = n_eps * (sim.n_samples(spec) - 1)
-    bare = bare_loop(spec, n_eps)
     cores = len(os.sched_getaffinity(0))
-    print(f"{n_eps} episodes, {steps} steps; bare run() loop: {bare:.2f} s "
-          f"({steps / bare:,.0f} steps/s)")
+    # the machine is shared: time the bare loop right before and after every generator run
+    # and compare each run with the mean of its two neighbours
+    bare = [bare_loop(spec, n_eps)]
+    print(f"{n_eps} episodes, {steps} steps; bare run() loop: {bare[0]:.2f} s "
+          f"({steps / bare[0]:,.0f} steps/s)")
     for workers in (1, cores):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
             generate_dataset(cfg, tmp, workers=workers, progress=False)
             wall = time.perf_counter() - t0
+        bare.append(bare_loop(spec, n_eps))
+        ref = 0.5 * (bare[-2] + bare[-1])
         print(f"generator, {workers} worker(s): {wall:.2f} s ({steps / wall:,.0f} steps/s), "
-              f"{wall / bare:.2f}x the bare loop's time")
+              f"{wall / ref:.2f}x the bare loop's time (bare loop before/after: "
+              f"{bare[-2]:.2f} / {bare[-1]:.2f} s)")
 
 
 if __name__ == "__main__":

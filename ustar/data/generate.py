@@ -11,10 +11,13 @@ what is missing and refuses a folder made with a different definition. The DataM
 from __future__ import annotations
 
 import copy
+import functools
+import json
 import multiprocessing as mp
 import os
 import re
 import sys
+import time
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
@@ -45,6 +48,9 @@ from ustar.data.generation.validate import validate_spec
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 APP_KEYS = ("root", "workers", "progress", "hydra")  # generate.yaml keys that are not data
+#: seconds between manifest rewrites during a run (rewriting its ~250 kB after every
+#: episode cost about as much as flying one; an interrupted run loses at most this much)
+MANIFEST_EVERY_S = 1.0
 
 
 # --------------------------------------------------------------------------- config
@@ -115,9 +121,21 @@ def _hydra_value(v: Any) -> str:
         else "'" + s.replace("'", "\\'") + "'"
 
 
+@functools.lru_cache(maxsize=4)
+def _default_spec_json(stamp: tuple[float, ...]) -> str:
+    """The default definition as JSON, cached per modification time of the config files
+    (a Hydra compose takes about 0.3 s, and every generate_dataset call needs it)."""
+    return json.dumps(to_spec(compose_dataset_config()))
+
+
+def _default_spec() -> dict[str, Any]:
+    files = [CONF_DIR / "generate.yaml", *sorted((CONF_DIR / "dataset").glob("*.yaml"))]
+    return json.loads(_default_spec_json(tuple(f.stat().st_mtime_ns for f in files)))
+
+
 def overrides_from_default(spec: dict[str, Any]) -> list[str]:
     """Hydra overrides that turn the default definition into `spec`."""
-    default = to_spec(compose_dataset_config())
+    default = _default_spec()
     out: list[str] = []
 
     def walk(a: Any, b: Any, key: str) -> None:
@@ -258,10 +276,16 @@ def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[s
     bar = tqdm(total=len(todo), desc=f"generating {root.name}", unit="ep", disable=not progress)
     pool = mp.get_context("fork").Pool(min(n_workers, len(todo))) if n_workers > 1 else None
     results = pool.imap_unordered(_work, todo) if pool else map(_work, todo)
+    last_write = time.monotonic()
     try:
         for episode_id, digest, params in results:
             by_id[episode_id].update(sha256=digest, params=params)
-            atomic_write_json(root / MANIFEST, manifest)
+            # progress for resume: an episode written but not yet recorded is simply
+            # generated again, so the (large) manifest is rewritten at most every
+            # MANIFEST_EVERY_S and once at the end, not after every episode
+            if time.monotonic() - last_write >= MANIFEST_EVERY_S:
+                atomic_write_json(root / MANIFEST, manifest)
+                last_write = time.monotonic()
             bar.update(1)
     finally:
         bar.close()

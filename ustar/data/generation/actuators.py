@@ -38,7 +38,6 @@ scale, where the chain is linear except for the rate limit and the hysteresis):
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -62,11 +61,11 @@ def delay_line(commands: np.ndarray, delay: int, fill: np.ndarray) -> np.ndarray
     Returns:
         (T, C) delayed commands.
     """
-    fifo: deque[np.ndarray] = deque([np.asarray(fill, dtype=float)] * delay)
-    out = np.empty_like(commands, dtype=float)
-    for k, c in enumerate(commands):
-        fifo.append(c)
-        out[k] = fifo.popleft()
+    commands = np.asarray(commands, dtype=float)
+    out = np.empty_like(commands)
+    d = min(int(delay), len(commands))
+    out[:d] = np.asarray(fill, dtype=float)
+    out[d:] = commands[:len(commands) - d]
     return out
 
 
@@ -186,38 +185,49 @@ class SurfaceChain:
             out[k] = v
         return out
 
-    def wanted_control(self, n: np.ndarray, x0: float, settle_tol_rad: float) -> np.ndarray:
-        """(T,) control [rad] to write so the surface follows the ideal surface of `n`."""
+    def wanted_control(self, n: np.ndarray, x0: float,
+                       settle_tol_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Control [rad] to write so the surface follows the ideal surface of `n`.
+
+        Returns:
+            (T,) wanted control, (T,) ideal hysteresis input (the target), (T,) its
+            direction of motion.
+        """
         x = self.control(n)
-        half = 0.5 * self.hysteresis_width_rad
-        if not half:
-            return x
         target = self.ideal(x, x0)
         s = motion_direction(target, x0)
+        half = 0.5 * self.hysteresis_width_rad
+        if not half:
+            return x, target, s
         if not self.lag_per_s:
             # the hysteresis input that outputs the target (a rate limiter passes it where
             # it can; `compensate` steps the stretches where it cannot)
-            return target + s * half
+            return target + s * half, target, s
         return x + lag_offsets(s, np.diff(target, prepend=x0), half, *self.lag_coefficients,
-                               settle_tol_rad)
+                               settle_tol_rad), target, s
 
 
 def rate_limited(x: np.ndarray, x0: float, step: float) -> np.ndarray:
     """JSBSim's rate limiter on (T,) input `x` from a steady state at `x0` (max `step`/sample).
 
-    Starting from a steady state it binds only from the first jump larger than `step`; the
-    samples from there on are stepped in Python.
+    Only the stretches where the limit binds (from a jump larger than `step` until the
+    output has caught up with the input) are stepped in Python.
     """
     out = x.copy()
-    bind = np.flatnonzero(np.abs(np.diff(x, prepend=x0)) > step)
-    if not len(bind):
-        return out
-    k0 = int(bind[0])
-    prev = float(x[k0 - 1]) if k0 else x0
-    vals = x[k0:].tolist()
-    for i, v in enumerate(vals):
-        prev = vals[i] = min(max(v, prev - step), prev + step)
-    out[k0:] = vals
+    n, k, prev = len(x), 0, x0
+    while k < n:
+        bind = np.flatnonzero(np.abs(np.diff(x[k:], prepend=prev)) > step)
+        if not len(bind):
+            break
+        k += int(bind[0])
+        prev = float(x[k - 1]) if k else x0     # caught up before the jump
+        while k < n:
+            v = float(x[k])
+            prev = min(max(v, prev - step), prev + step)
+            out[k] = prev
+            k += 1
+            if prev == v:
+                break
     return out
 
 
@@ -296,23 +306,25 @@ def compensate(n: np.ndarray, chains: Sequence[SurfaceChain], n0: float,
     n = np.asarray(n, dtype=float)
     num = np.zeros(len(n))
     den = np.zeros(len(n))
-    x0s, targets = [], []
+    x0s, targets, dirs = [], [], []
     for ch in chains:
         x0 = float(ch.control(np.array([n0]))[0])
-        want = ch.wanted_control(n, x0, settle_tol_rad)
+        want, target, s = ch.wanted_control(n, x0, settle_tol_rad)
         w = ch.slope(want)
         num += w * ch.norm_of(want)
         den += w
         x0s.append(x0)
-        targets.append(ch.ideal(ch.control(n), x0))
+        targets.append(target)
+        dirs.append(s)
     out = np.clip(num / den, -1.0, 1.0)
     if any(ch.rate_limit_radps and ch.hysteresis_width_rad for ch in chains):
-        _step_rate_limited(out, chains, x0s, targets)
+        _step_rate_limited(out, chains, x0s, targets, dirs)
     return out
 
 
 def _step_rate_limited(out: np.ndarray, chains: Sequence[SurfaceChain],
-                       x0s: Sequence[float], targets: Sequence[np.ndarray]) -> None:
+                       x0s: Sequence[float], targets: Sequence[np.ndarray],
+                       dirs: Sequence[np.ndarray]) -> None:
     """Fix `out` (in place) where a rate limiter cannot follow the combined command.
 
     At a doublet reversal the band jump comes on top of a rate-limited target; the two
@@ -330,7 +342,6 @@ def _step_rate_limited(out: np.ndarray, chains: Sequence[SurfaceChain],
             0.5 * ch.hysteresis_width_rad, ch.rate_limit_radps * ch.dt or math.inf)
            for ch in chains]
     ctrl = [ch.control(out) for ch in chains]          # vectorised world: limiter inputs
-    dirs = [motion_direction(t, x0) for t, x0 in zip(targets, x0s)]
     tgt = [t.tolist() for t in targets]
     n_steps = len(out)
 

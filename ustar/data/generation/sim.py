@@ -31,8 +31,9 @@ READ = ("velocities/u-fps", "velocities/v-fps", "velocities/w-fps",
         "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec",
         "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
         "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
-        "position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft",
-        "atmosphere/P-psf", "atmosphere/T-R")
+        "position/lat-geod-rad", "position/long-gc-rad", "position/h-sl-ft")
+#: read every step for the density override (standard pressure and temperature)
+ATMOSPHERE = ("atmosphere/P-psf", "atmosphere/T-R")
 #: command properties, in CONTROL_NAMES order
 WRITE_CONTROLS = ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
                   "fcs/throttle-cmd-norm")
@@ -81,6 +82,22 @@ def new_fdm(spec: dict[str, Any]) -> Any:
                                   f"{jsbsim.get_default_root_dir()}")
         fdm.disable_output()
     return fdm
+
+
+@lru_cache(maxsize=4)
+def _gas_constant(aircraft: str, dt: float) -> float:
+    fdm = new_fdm({"aircraft": aircraft, "dt": dt})
+    with quiet():
+        fdm.run_ic()
+    return float(fdm["atmosphere/P-psf"]
+                 / (fdm["atmosphere/rho-slugs_ft3"] * fdm["atmosphere/T-R"]))
+
+
+def gas_constant(spec: dict[str, Any]) -> float:
+    """JSBSim's gas constant from its own standard atmosphere, rho = P / (R T), measured once
+    per process on a fresh model at its default initial condition (the same expression and
+    state every episode used to evaluate, so the same bits)."""
+    return _gas_constant(str(spec["aircraft"]), float(spec["dt"]))
 
 
 @lru_cache(maxsize=4)
@@ -237,6 +254,53 @@ def _backlash(spec: dict[str, Any], applied: np.ndarray, base: np.ndarray) -> np
     return out
 
 
+def _fly(fdm: Any, episode_id: int, t: np.ndarray, controls: np.ndarray, wind_fps: np.ndarray,
+         rho_scale: float, r_gas: float,
+         extra_reads: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """The per-step loop: read READ, write controls, wind and density, step.
+
+    Only JSBSim calls on cached property nodes and Python floats run per step (everything
+    else is precomputed or computed on the whole arrays afterwards).
+
+    Returns:
+        (T, len(READ)) raw reads and (T, len(extra_reads)) extra reads, sample k before
+        the step that flies row k of `controls` and `wind_fps`.
+    """
+    node = fdm.get_property_manager().get_node
+    gu, gv, gw, gp, gq, gr, gphi, gtheta, gpsi, gvn, gve, gvd, glat, glon, gh = (
+        node(p).get_double_value for p in READ)
+    get_p, get_t = (node(p).get_double_value for p in ATMOSPHERE)
+    s_el, s_ail, s_rud, s_thr, s_wn, s_we, s_wd = (
+        node(p).set_double_value for p in (*WRITE_CONTROLS, *WRITE_WIND))
+    set_rho = node(DENSITY, True).set_double_value
+    extra_get = [node(p).get_double_value for p in extra_reads]
+    c_el, c_ail, c_rud, c_thr = controls.T.tolist()
+    w_n, w_e, w_d = wind_fps.T.tolist()
+    rows: list[tuple[float, ...]] = []
+    extra: list[list[float]] = []
+    add, add_extra, run = rows.append, extra.append, fdm.run
+    last = len(t) - 1
+    for k in range(last + 1):
+        add((gu(), gv(), gw(), gp(), gq(), gr(), gphi(), gtheta(), gpsi(), gvn(), gve(), gvd(),
+             glat(), glon(), gh()))
+        if extra_get:
+            add_extra([g() for g in extra_get])
+        if k == last:
+            break
+        s_el(c_el[k])
+        s_ail(c_ail[k])
+        s_rud(c_rud[k])
+        s_thr(c_thr[k])
+        s_wn(w_n[k])
+        s_we(w_e[k])
+        s_wd(w_d[k])
+        # the override does not follow altitude: scale x the standard density, every step
+        set_rho(rho_scale * get_p() / (r_gas * get_t()))
+        if not run():
+            raise GenerationError(f"episode {episode_id}: JSBSim stopped at t={t[k]:.2f} s")
+    return np.array(rows), np.array(extra).reshape(len(t), len(extra_reads))
+
+
 def simulate_episode(spec: dict[str, Any], episode_id: int,
                      overrides: dict[str, Any] | None = None,
                      extra_reads: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray],
@@ -266,10 +330,7 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
 
     fdm = new_fdm(spec)
     massprops.apply_scale(fdm, ref, float(params["mass_inertia_scale"]))
-    with quiet():
-        fdm.run_ic()
-    # JSBSim's gas constant from its own standard atmosphere: rho = P / (R T)
-    r_gas = fdm["atmosphere/P-psf"] / (fdm["atmosphere/rho-slugs_ft3"] * fdm["atmosphere/T-R"])
+    r_gas = gas_constant(spec)
     rho_scale = float(params["aero_scale"]) * float(params["density_scale"])
     trim = _trim(fdm, spec, params, rho_scale, r_gas)
     params["trim"] = trim
@@ -282,24 +343,7 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
     wind = ou_wind(np.asarray(params["wind_mean_mps"]), np.asarray(params["wind_sd_mps"]),
                    float(params["wind_tau_s"]), dt, T, rngs["wind"])
 
-    pm = fdm.get_property_manager()
-    getters = [pm.get_node(p).get_double_value for p in (*READ, *extra_reads)]
-    setters = [pm.get_node(p).set_double_value for p in (*WRITE_CONTROLS, *WRITE_WIND)]
-    set_rho = pm.get_node(DENSITY, True).set_double_value
-    get_p, get_t = getters[len(READ) - 2], getters[len(READ) - 1]
-    inputs = np.concatenate([written, wind / FT], axis=1).tolist()
-    rows = []
-    run = fdm.run
-    for k in range(T):
-        rows.append([g() for g in getters])
-        if k == T - 1:
-            break
-        for s, v in zip(setters, inputs[k]):
-            s(v)
-        set_rho(rho_scale * get_p() / (r_gas * get_t()))
-        if not run():
-            raise GenerationError(f"episode {episode_id}: JSBSim stopped at t={t[k]:.2f} s")
-    raw = np.asarray(rows)
+    raw, extra = _fly(fdm, episode_id, t, written, wind / FT, rho_scale, r_gas, extra_reads)
 
     cols: dict[str, np.ndarray] = {"t": t}
     states = np.empty((T, 12))
@@ -320,6 +364,6 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
     cols.update({f"obs_{n}": obs[:, i] for i, n in enumerate(STATE_NAMES)})
     cols["obs_available"] = avail
     for i, name in enumerate(extra_reads):
-        cols[f"jsbsim:{name}"] = raw[:, len(READ) + i]
+        cols[f"jsbsim:{name}"] = extra[:, i]
     envelope.check(spec, params, states, wind)
     return cols, params

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import lfilter
 
 
 def ou_wind(mu: np.ndarray, sigma: np.ndarray, tau: float, dt: float, n: int,
@@ -23,6 +24,7 @@ def ou_wind(mu: np.ndarray, sigma: np.ndarray, tau: float, dt: float, n: int,
     a = np.exp(-dt / tau)
     shocks = rng.standard_normal((n, 3)) * (np.asarray(sigma) * np.sqrt(1.0 - a * a))
     dev = np.zeros((n, 3))
-    for k in range(1, n):
-        dev[k] = a * dev[k - 1] + shocks[k]
+    # dev[k] = a dev[k-1] + shocks[k] for k >= 1, dev[0] = 0, as one linear filter per axis
+    # (the same two IEEE operations per sample as the explicit recursion: same bits)
+    dev[1:] = lfilter([1.0], [1.0, -a], shocks[1:], axis=0)
     return dev + np.asarray(mu)
