@@ -145,6 +145,20 @@ def test_ou_wind_statistics_match_mean_sd_and_correlation_time():
     assert np.array_equal(w[0], mu)
 
 
+def test_ou_wind_filter_equals_the_explicit_recursion_bit_for_bit():
+    """The generator's bytes rely on lfilter doing the recursion's two IEEE operations."""
+    for seed, tau in ((0, 1.0), (1, 2.7), (2, 5.0)):
+        mu, sigma = np.array([1.0, -2.0, 0.1]), np.array([0.5, 0.8, 0.2])
+        got = ou_wind(mu, sigma, tau, 0.02, 2001, np.random.default_rng(seed))
+        rng = np.random.default_rng(seed)
+        a = np.exp(-0.02 / tau)
+        shocks = rng.standard_normal((2001, 3)) * (sigma * np.sqrt(1.0 - a * a))
+        dev = np.zeros((2001, 3))
+        for k in range(1, 2001):
+            dev[k] = a * dev[k - 1] + shocks[k]
+        assert np.array_equal(got, dev + mu)
+
+
 def test_ood_noise_differs_from_test_only_in_observation_noise():
     spec = spec_with("episode_s=4")
     a, pa = sim.simulate_episode(spec, spec["subsets"]["test"]["first_id"] + 1)

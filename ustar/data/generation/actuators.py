@@ -342,19 +342,10 @@ def _step_rate_limited(out: np.ndarray, chains: Sequence[SurfaceChain],
             0.5 * ch.hysteresis_width_rad, ch.rate_limit_radps * ch.dt or math.inf)
            for ch in chains]
     ctrl = [ch.control(out) for ch in chains]          # vectorised world: limiter inputs
+    ctrl_l = [c.tolist() for c in ctrl]
+    dirs_l = [d.tolist() for d in dirs]
     tgt = [t.tolist() for t in targets]
-    n_steps = len(out)
-
-    def control(i: int, v: float) -> float:
-        sign, lo, hi = par[i][:3]
-        c = sign * v
-        return c * hi if c >= 0.0 else -c * lo
-
-    def advance(i: int, v: float, r: float, h: float) -> tuple[float, float]:
-        half, step = par[i][3], par[i][4]
-        r = min(max(control(i, v), r - step), r + step)
-        return r, (max(h, r - half) if r > h else min(h, r + half))
-
+    n_steps, m = len(out), len(par)
     k = 0
     while k < n_steps:
         bind = [np.flatnonzero(np.abs(np.diff(c[k:], prepend=c[k - 1] if k else x0))
@@ -366,33 +357,41 @@ def _step_rate_limited(out: np.ndarray, chains: Sequence[SurfaceChain],
         # exact state before k: the vectorised world (limiter output = its input,
         # surface in contact with the band edge on the side of motion)
         st = []
-        for i, (c, d) in enumerate(zip(ctrl, dirs)):
-            r = float(c[k - 1]) if k else x0s[i]
-            st.append((r, r - float(d[k - 1]) * par[i][3] if k else r))
+        for i in range(m):
+            r = ctrl_l[i][k - 1] if k else x0s[i]
+            st.append((r, r - dirs_l[i][k - 1] * par[i][3] if k else r))
         while k < n_steps:
-            cands = []
+            cands = [0.0]
             num = den = 0.0
-            for i, (sign, lo, hi, half, step) in enumerate(par):
-                r, h = st[i]
-                t = tgt[i][k]
+            for (sign, lo, hi, half, step), (r, h), t_i in zip(par, st, tgt):
+                t = t_i[k]
                 x = t + half if t > h else (t - half if t < h else r)
                 x = min(max(x, r - step), r + step)
-                v = sign * (x / hi if x >= 0.0 else -x / lo)
-                w = hi if x >= 0.0 else -lo
+                if x >= 0.0:
+                    v, w = sign * x / hi, hi
+                else:
+                    v, w = -sign * x / lo, -lo
                 num += w * v
                 den += w
                 cands.append(min(max(v, -1.0), 1.0))
-            cands.insert(0, min(max(num / den, -1.0), 1.0))
-            best = best_err = None
+            cands[0] = min(max(num / den, -1.0), 1.0)
+            best_err = math.inf
             for v in cands:
-                new = [advance(i, v, *st[i]) for i in range(len(par))]
-                err = max(abs(h - tgt[i][k]) for i, (_, h) in enumerate(new))
-                if best_err is None or err < best_err:
+                new = []
+                err = 0.0
+                for (sign, lo, hi, half, step), (r, h), t_i in zip(par, st, tgt):
+                    c = sign * v
+                    x = c * hi if c >= 0.0 else -c * lo
+                    r = min(max(x, r - step), r + step)
+                    h = max(h, r - half) if r > h else min(h, r + half)
+                    new.append((r, h))
+                    err = max(err, abs(h - t_i[k]))
+                if err < best_err:
                     best, best_err, best_new = v, err, new
             out[k] = best
             st = best_new
-            synced = all(abs(r - float(ctrl[i][k])) <= 1e-12
-                         and abs(h - (r - float(dirs[i][k]) * par[i][3])) <= 1e-12
+            synced = all(abs(r - ctrl_l[i][k]) <= 1e-12
+                         and abs(h - (r - dirs_l[i][k] * par[i][3])) <= 1e-12
                          for i, (r, h) in enumerate(st))
             k += 1
             if synced:
