@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from numbers import Real
-from typing import Any
+from typing import Any, NoReturn
 
 from ustar.channels import CONTROL_NAMES, STATE_GROUPS
 from ustar.data.generation.maneuvers import PROFILE_KINDS
@@ -25,7 +25,7 @@ PERTURBATION_KEYS = ("u_mps", "v_mps", "w_mps", "p_radps", "q_radps", "r_radps",
                      "theta_rad", "psi_rad", "pos_d_m")
 
 
-def _fail(key: str, value: Any, problem: str, allowed: str) -> None:
+def _fail(key: str, value: Any, problem: str, allowed: str) -> NoReturn:
     raise ValueError(f"{key}={value!r}: {problem}; allowed: {allowed}")
 
 
