@@ -2,7 +2,7 @@
 
 A fresh `FGFDMExec` per episode; mass/inertia through point masses (`massprops`), aero and
 density scaling through the density override (written every step: the override does not
-follow altitude), the control delay as a FIFO and the backlash inverse (`actuators`), the
+follow altitude), the control delay as a FIFO and the backlash compensation (`actuators`), the
 OU wind (`wind`), observation noise (`noise`), and the flight-envelope check (`envelope`).
 """
 
