@@ -19,8 +19,11 @@ scale, where the chain is linear except for the rate limit and the hysteresis):
 - The ideal hysteresis input T (the lagged / rate-limited control, no backlash) moves in a
   direction s in {-1, 0, +1}. A hysteresis element whose input is T + s*half outputs T
   exactly as long as s holds (half = half the band width).
-- Without a lag the written control is simply T + s*half (a rate limiter passes it when
-  it can and otherwise moves towards it at its full rate: as soon as physically possible).
+- Without a lag the written control is simply T + s*half. A rate limiter passes it where
+  it can; where it cannot (an aileron doublet reversal: the band jump on top of a
+  rate-limited target) `compensate` steps limiter and band of every chain of the channel
+  and writes the command with the smallest worst surface error, until the state is back
+  where the vectorised solution assumes.
 - With a lag (Tustin, JSBSim's coefficients ca, cb) the written control is X + e with
   X the command's control and e an offset sequence; by linearity the lagged offset is
   lag(e) and it must equal s*half. Between reversals e = s*half. A reversal leaves the
@@ -29,10 +32,15 @@ scale, where the chain is linear except for the rate limit and the hysteresis):
   marginal mode, so the written command alternates about the steady value while the
   inconsistency remains) and *deadbeat* (the offset that makes the lag state consistent
   in one step: the surface holds its previous value for that step, an error of |dT|).
-  The deadbeat is taken on the first step where it holds the surface (the right sign of
-  the inconsistency) and |dT| <= settle_tol_rad; at a smooth reversal that is the
-  reversal step itself, after a doublet edge it is a few steps later, once the lag
-  transient of the ideal surface has decayed.
+  The deadbeat is taken on a step where it holds the surface (the right sign of the
+  inconsistency) and |dT| <= settle_tol_rad or |dT| is no larger than two steps later
+  (the next step of the right sign); at a smooth reversal that is the reversal step
+  itself, after a doublet edge a few steps later, once the lag transient of the ideal
+  surface has decayed. A hold beyond the full band would move the surface backwards, so
+  larger inconsistencies are removed a band at a time.
+- Chains sharing one command (the two ailerons) are combined weighted by their scale
+  slopes: the effective aileron is exact, each aileron is off by half a band times the
+  relative slope difference while it moves.
 """
 
 from __future__ import annotations
