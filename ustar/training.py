@@ -116,6 +116,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    if cfg.get("torch_threads"):  # parallel jobs on one machine must not oversubscribe it
+        torch.set_num_threads(int(cfg.torch_threads))
     L.seed_everything(int(cfg.seed), workers=True)
     horizon = schedule.max_horizon if schedule is not None else 1
     datamodule = make_datamodule(cfg, horizon)
