@@ -32,3 +32,10 @@ cost:
   repeats: 20
   warmup: 3
   batch_sizes: [1, 256]
+aggregate:                          # python eval.py aggregate=DIR (SPEC §4 "Seeds")
+  metrics: [test/one_step_rmse, test/rollout_pos_rmse_m, test/rollout_rmse@20s, test/picp95,
+            cost/one_step_ms_b256]
+  reference: E5                     # paired differences against this variant
+  confidence: 0.95                  # two-sided Student t intervals
+  representative_seed: 42           # Table 9 and Figure 12
+  dpi: 120

@@ -32,7 +32,7 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     if cfg.aggregate is not None:
         from ustar.eval.aggregate import aggregate
 
-        result = aggregate(cfg.aggregate)
+        result = aggregate(cfg.aggregate, **to_plain(cfg.evaluation.aggregate))
         log.info("summary written: %s", result["files"])
         print(f"summary: {result['files']['md']}")
         return result
