@@ -66,6 +66,168 @@ def _t(x: object) -> torch.Tensor:
     return torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=F64)
 
 
+# --------------------------------------------------------------------------- frozen reference
+# A deliberately plain transcription of the first (op-by-op) implementation of f_phys and
+# kinematic_step, kept here to pin the fast implementation to it; benchmarks/physics.py
+# times it as the "before". Change it only together with the physics it describes.
+class ReferencePrior:
+    """The original C172Prior.forward, one small torch op at a time (from the YAML values)."""
+
+    def __init__(self, cfg: dict, dtype: torch.dtype = F64,
+                 coefficients: torch.Tensor | None = None) -> None:
+        self.cfg, self.dtype = cfg, dtype
+
+        def buffer(values: object) -> torch.Tensor:
+            # built in the default dtype, then cast: what `C172Prior(...).to(dtype)` holds
+            return torch.as_tensor(values).to(torch.get_default_dtype()).to(dtype)
+
+        names = COEFFICIENT_NAMES
+        values = buffer([float(cfg[n]) for n in names]) if coefficients is None else coefficients
+        self.c = dict(zip(names, values.unbind(0)))
+        inertia = torch.tensor(cfg["inertia_kgm2"], dtype=F64)
+        self.mass = buffer(float(cfg["mass_kg"]))
+        self.inertia, self.inertia_inv = buffer(inertia), buffer(torch.linalg.inv(inertia))
+        self.aero_rp = buffer(cfg["aero_rp_offset_m"])
+        self.thrust_rp = buffer(cfg["thrust_offset_m"])
+        t0, lapse = cfg["isa_sea_level_temperature_K"], cfg["isa_lapse_rate_K_per_m"]
+        self.isa_exponent = cfg["isa_gravity_mps2"] / (cfg["isa_gas_constant_J_per_kgK"]
+                                                       * lapse) - 1.0
+        theta = 1.0 - lapse * torch.tensor(float(cfg["density_altitude_m"]), dtype=F64) / t0
+        self.rho0 = float(cfg["isa_sea_level_density_kgm3"] * theta.clamp_min(1e-3)
+                          ** self.isa_exponent)
+
+    def density(self, state: torch.Tensor) -> torch.Tensor:
+        cfg = self.cfg
+        if cfg["density_follows_pos_d"]:
+            h = cfg["density_altitude_m"] - state[..., 11]
+            theta = 1.0 - cfg["isa_lapse_rate_K_per_m"] * h / cfg["isa_sea_level_temperature_K"]
+            rho = cfg["isa_sea_level_density_kgm3"] * theta.clamp_min(1e-3) ** self.isa_exponent
+            return rho.to(state)
+        return state.new_full(state.shape[:-1], self.rho0)
+
+    def surfaces(self, control: torch.Tensor) -> torch.Tensor:
+        cfg = self.cfg
+
+        def scale(command: torch.Tensor, rng: list) -> torch.Tensor:
+            lo, hi = rng
+            deg = torch.where(command >= 0, command * hi, -command * lo)
+            return deg * cfg["surface_gain_rad_per_deg"]
+
+        cmd = control[..., :3].clamp(-1.0, 1.0)
+        lim = cfg["elevator_limit_rad"]
+        elev = scale(cmd[..., 0], cfg["elevator_range_deg"]) + cfg["elevator_bias_rad"]
+        elev = elev.clamp(-lim, lim)
+        lo, hi = cfg["aileron_limits_rad"]
+        left = scale(cmd[..., 1], cfg["aileron_range_deg"]).clamp(lo, hi)
+        right = scale(-cmd[..., 1], cfg["aileron_range_deg"]).clamp(lo, hi)
+        rudder = scale(cmd[..., 2], cfg["rudder_range_deg"])
+        return torch.stack((elev, 0.5 * (left - right), rudder), dim=-1)
+
+    def aero(self, air: torch.Tensor, rates: torch.Tensor, surf: torch.Tensor,
+             rho: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg, c = self.cfg, self.c
+        b, cbar = cfg["wing_span_m"], cfg["chord_m"]
+        u, v, w = air.unbind(-1)
+        p, q, r = rates.unbind(-1)
+        de, da, dr = surf.unbind(-1)
+        speed = torch.linalg.vector_norm(air, dim=-1).clamp_min(cfg["min_airspeed_mps"])
+        alpha = torch.atan2(w, u)
+        beta = torch.atan2(v, torch.sqrt(u * u + w * w + 1e-12))
+        qbar_s = 0.5 * rho * speed * speed * cfg["wing_area_m2"]
+        p_hat, q_hat, r_hat = p * b / (2.0 * speed), q * cbar / (2.0 * speed), r * b / (2.0 * speed)
+        lift = c["CL_0"] + c["CL_alpha"] * alpha + c["CL_q"] * q_hat + c["CL_de"] * de
+        drag = (c["CD_0"] + c["CD_alpha"] * alpha + c["CD_de_abs"] * de.abs()
+                + c["CD_beta_abs"] * beta.abs())
+        side = (c["CY_beta"] * beta + c["CY_p"] * p_hat + c["CY_r"] * r_hat + c["CY_da"] * da
+                + c["CY_dr"] * dr)
+        roll = (c["Cl_beta"] * beta + c["Cl_p"] * p_hat + c["Cl_r"] * r_hat + c["Cl_da"] * da
+                + c["Cl_dr"] * dr)
+        pitch = c["Cm_0"] + c["Cm_alpha"] * alpha + c["Cm_q"] * q_hat + c["Cm_de"] * de
+        yaw = (c["Cn_beta"] * beta + c["Cn_p"] * p_hat + c["Cn_r"] * r_hat + c["Cn_da"] * da
+               + c["Cn_dr"] * dr)
+        ca, sa, cb, sb = torch.cos(alpha), torch.sin(alpha), torch.cos(beta), torch.sin(beta)
+        fx = -drag * ca * cb - side * ca * sb + lift * sa
+        fy = -drag * sb + side * cb
+        fz = -drag * sa * cb + side * sa * sb - lift * ca
+        force = torch.stack((fx, fy, fz), dim=-1) * qbar_s.unsqueeze(-1)
+        moment = torch.stack((roll * b, pitch * cbar, yaw * b), dim=-1) * qbar_s.unsqueeze(-1)
+        return force, moment
+
+    def __call__(self, state: torch.Tensor, control: torch.Tensor,
+                 wind: torch.Tensor) -> torch.Tensor:
+        cfg, c = self.cfg, self.c
+        batch = torch.broadcast_shapes(state.shape[:-1], control.shape[:-1], wind.shape[:-1])
+        state, control = state.expand(*batch, 12), control.expand(*batch, 4)
+        wind = wind.expand(*batch, 3)
+        uvw, omega, euler = state[..., 0:3], state[..., 3:6], state[..., 6:9]
+        phi, theta = euler[..., 0], euler[..., 1]
+        rot = _reference_rotation(phi, theta, euler[..., 2])
+        air = uvw - (rot.transpose(-1, -2) @ wind.unsqueeze(-1)).squeeze(-1)
+        rho = self.density(state)
+        force_a, moment_rp = self.aero(air, omega, self.surfaces(control), rho)
+        moment_a = moment_rp + torch.linalg.cross(self.aero_rp.expand_as(force_a), force_a, dim=-1)
+        speed = torch.linalg.vector_norm(air, dim=-1)
+        t = control[..., 3].clamp(0.0, 1.0)
+        ref = cfg["thrust_reference_density_kgm3"]
+        thrust = (c["thrust_0_N"] + c["thrust_throttle_N"] * t + c["thrust_throttle2_N"] * t * t
+                  + c["thrust_airspeed_Ns_per_m"] * speed) * rho / ref
+        zeros = torch.zeros_like(thrust)
+        force_t = torch.stack((thrust, zeros, zeros), dim=-1)
+        torque = (c["prop_roll_moment_0_Nm"] * rho / ref
+                  + c["prop_roll_moment_per_thrust_m"] * thrust)
+        moment_t = torch.linalg.cross(self.thrust_rp.expand_as(force_t), force_t, dim=-1)
+        moment_t = moment_t + torch.stack((torque, zeros, zeros), dim=-1)
+        g = cfg["gravity_mps2"]
+        gravity = torch.stack((-g * torch.sin(theta), g * torch.sin(phi) * torch.cos(theta),
+                               g * torch.cos(phi) * torch.cos(theta)), dim=-1)
+        uvw_dot = ((force_a + force_t) / self.mass + gravity
+                   - torch.linalg.cross(omega, uvw, dim=-1))
+        j_omega = (self.inertia @ omega.unsqueeze(-1)).squeeze(-1)
+        rhs = moment_a + moment_t - torch.linalg.cross(omega, j_omega, dim=-1)
+        omega_dot = (self.inertia_inv @ rhs.unsqueeze(-1)).squeeze(-1)
+        euler_dot = _reference_euler_rates(euler, omega)
+        pos_dot = (rot @ uvw.unsqueeze(-1)).squeeze(-1)
+        return torch.cat((uvw_dot, omega_dot, euler_dot, pos_dot), dim=-1)
+
+
+def _reference_rotation(phi: torch.Tensor, theta: torch.Tensor,
+                        psi: torch.Tensor) -> torch.Tensor:
+    cf, sf, ct, st = torch.cos(phi), torch.sin(phi), torch.cos(theta), torch.sin(theta)
+    cp, sp = torch.cos(psi), torch.sin(psi)
+    rows = ((ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
+            (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+            (-st, sf * ct, cf * ct))
+    return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
+
+
+def _reference_euler_rates(euler: torch.Tensor, rates: torch.Tensor) -> torch.Tensor:
+    phi, theta = euler[..., 0], euler[..., 1]
+    p, q, r = rates.unbind(-1)
+    cf, sf, ct, tt = torch.cos(phi), torch.sin(phi), torch.cos(theta), torch.tan(theta)
+    a = q * sf + r * cf
+    return torch.stack((p + a * tt, q * cf - r * sf, a / ct), dim=-1)
+
+
+def reference_kinematic_step(state: torch.Tensor, next_dynamic: torch.Tensor, dt: float,
+                             scheme: str = "heun") -> torch.Tensor:
+    """The original kinematic_step (Heun or Euler attitude, trapezoidal position)."""
+    pad = next_dynamic.new_zeros((*next_dynamic.shape[:-1], 6))
+    state, nxt = torch.broadcast_tensors(state, torch.cat((next_dynamic, pad), dim=-1))
+    nxt = nxt[..., :6]
+    euler0 = state[..., 6:9]
+    rate0 = _reference_euler_rates(euler0, state[..., 3:6])
+    predictor = euler0 + dt * rate0
+    euler1 = predictor if scheme == "euler" else euler0 + 0.5 * dt * (
+        rate0 + _reference_euler_rates(predictor, nxt[..., 3:6]))
+
+    def ned(e: torch.Tensor, uvw: torch.Tensor) -> torch.Tensor:
+        rot = _reference_rotation(e[..., 0], e[..., 1], e[..., 2])
+        return (rot @ uvw.unsqueeze(-1)).squeeze(-1)
+
+    pos1 = state[..., 9:12] + 0.5 * dt * (ned(euler0, state[..., 0:3]) + ned(euler1, nxt[..., 0:3]))
+    return torch.cat((nxt, euler1, pos1), dim=-1)
+
+
 # --------------------------------------------------------------------------- JSBSim helpers
 def _trimmed(kt: float, *, gamma_deg: float = 0.0, psi_deg: float = 0.0,
              wind_fps: float = 0.0, wind_dir_deg: float = 0.0, tmp: Path) -> object:
@@ -457,7 +619,6 @@ def test_trainable_makes_coefficients_parameters() -> None:
     assert float(learn.coefficient_dict()["Cm_alpha"].detach()) == pytest.approx(-1.8)
 
 
-
 def test_density_model_isa_and_optional_altitude_dependence() -> None:
     fixed = _build().double()
     assert float(fixed.nominal_density) == pytest.approx(1.111668, abs=5e-5)  # JSBSim, 1000 m
@@ -471,3 +632,174 @@ def test_density_model_isa_and_optional_altitude_dependence() -> None:
     # thinner air: less lift, so the aircraft sinks (w_dot > 0) relative to sea-level density
     assert float(varying(higher, c, w)[2]) > float(varying(x, c, w)[2]) + 0.3
     assert torch.equal(fixed(higher, c, w)[:9], fixed(x, c, w)[:9])  # default: invariant
+
+
+# --------------------------------------------------------------------------- fast == frozen
+def _cfg_plain(**overrides: object) -> dict:
+    cfg = _config()
+    cfg.pop("_target_")
+    cfg.update(overrides)
+    return cfg
+
+
+def _wide_batch(n: int, dtype: torch.dtype, seed: int = 0) -> tuple[torch.Tensor, ...]:
+    """States, commands and wind well beyond the data's envelope: big angles and rates,
+    commands past their clips (|c| up to 1.2, throttle -0.2..1.2), 3 m/s wind."""
+    gen = torch.Generator().manual_seed(seed)
+    base = _t([51.4, 0.0, 0.95, 0, 0, 0, 0, 0.018, 0, 0, 0, 0])
+    spread = _t([5, 3, 3, 0.3, 0.3, 0.3, 0.5, 0.3, 3, 100, 100, 50])
+    x = base + spread * torch.randn(n, 12, generator=gen, dtype=F64)
+    c = torch.rand(n, 4, generator=gen, dtype=F64) * 2.4 - 1.2
+    w = 3.0 * torch.randn(n, 3, generator=gen, dtype=F64)
+    return x.to(dtype), c.to(dtype), w.to(dtype)
+
+
+def _assert_same(fast: torch.Tensor, ref: torch.Tensor, rel: float) -> None:
+    """|fast - ref| <= rel * (largest |ref| of that channel over the batch), per channel.
+
+    Relative to the channel's scale, not to each value: near trim u_dot is a difference of
+    terms of ~10 m/s^2, so float32 rounding alone is ~1e-6 m/s^2 whatever the code."""
+    assert fast.shape == ref.shape and fast.dtype == ref.dtype
+    flat = ref.reshape(-1, ref.shape[-1])
+    scale = flat.abs().amax(0).clamp_min(1e-300)
+    err = ((fast - ref).reshape(flat.shape).abs().amax(0) / scale).max()
+    assert float(err) <= rel, float(err)
+
+
+# Computed with the first implementation (commit 7735901) in float64 before the rewrite.
+_FROZEN_X = [[51.4348, 0.0, 0.9481, 0, 0, 0, -0.0031, 0.01843, 1.0, 0, 0, 0],
+             [48.0, 2.5, 3.0, 0.2, -0.15, 0.1, 0.4, -0.1, -2.5, 120.0, -40.0, -30.0],
+             [60.0, -4.0, -1.5, -0.3, 0.25, -0.2, -0.7, 0.3, 7.0, -5.0, 8.0, 12.0]]
+_FROZEN_C = [[0.204876, -0.0815089, -0.0019022, 0.746694], [-0.6, 0.9, -0.4, 0.3],
+             [1.3, -1.2, 1.1, 1.4]]
+_FROZEN_W = [[0.0, 0.0, 0.0], [3.0, -2.0, 0.5], [-6.0, 4.0, -1.0]]
+_FROZEN_XDOT = [
+    [-0.02216260148309676, -0.005188865723753353, 0.003015692351535648,
+     -3.2362030131845274e-05, 0.004275103184204896, -0.001798495914583847, 0.0, 0.0, 0.0,
+     27.792588685271404, 43.289832048869435, 4.473050521669464e-05],
+    [1.5388244804361317, -0.7159679604665778, -16.251021738789532, 5.278383899822957,
+     6.527671632792052, 0.14204889545044286, 0.19661938897154188, -0.1771009833312978,
+     0.033862519605208176, -37.285007023028804, -29.26870426106603, 8.510064757153648],
+    [-0.04368181199547161, 9.535455125741388, 33.61897015995066, -5.0767411292265265,
+     -5.94478294303879, -1.8632114507429387, -0.39713865357713407, 0.062367009373583915,
+     -0.32870393085658983, 46.177154854969245, 34.90117780534031, -16.36545622035055],
+]
+_FROZEN_DYN_STEP = [0.1, -0.05, 0.02, 0.05, -0.03, 0.04]  # next dynamic = x[:6] + this
+_FROZEN_KIN = [
+    [51.534800000000004, -0.05, 0.9681000000000001, 0.05, -0.03, 0.04, -0.002592610058829727,
+     0.01813124143951278, 1.0004009961767475, 0.5566444500819182, 0.8664803561118282,
+     0.0003377325666651565],
+    [48.1, 2.45, 3.02, 0.25, -0.18, 0.14, 0.4044059380690926, -0.1039764025993539,
+     -2.499078388087621, 119.25362915084052, -40.58554335460227, -29.827774739173663],
+    [60.1, -4.05, -1.48, -0.25, 0.22, -0.16, -0.7072935455183949, 0.30125457718983145,
+     6.99394205801743, -4.073515673165674, 8.695747935041629, 11.672405323315585],
+]
+
+
+def test_prior_and_reference_reproduce_the_frozen_values(prior: C172Prior) -> None:
+    x, c, w = _t(_FROZEN_X), _t(_FROZEN_C), _t(_FROZEN_W)
+    want = _t(_FROZEN_XDOT)
+    _assert_same(ReferencePrior(_cfg_plain())(x, c, w), want, 1e-15)  # the reference is frozen
+    _assert_same(prior(x, c, w), want, 1e-10)
+    nxt = x[:, :6] + _t(_FROZEN_DYN_STEP)
+    _assert_same(reference_kinematic_step(x, nxt, DT), _t(_FROZEN_KIN), 1e-15)
+    _assert_same(kinematic_step(x, nxt, DT), _t(_FROZEN_KIN), 1e-10)
+
+
+@pytest.mark.parametrize("follows", [False, True])
+@pytest.mark.parametrize(("dtype", "rel"), [(F64, 1e-10), (torch.float32, 1e-6)])
+def test_fast_prior_equals_the_frozen_reference(follows: bool, dtype: torch.dtype,
+                                                rel: float) -> None:
+    cfg = _cfg_plain(density_follows_pos_d=follows)
+    fast, ref = C172Prior(**cfg).to(dtype), ReferencePrior(cfg, dtype)
+    x, c, w = _wide_batch(2048, dtype)
+    assert (c.abs() > 1.0).any() and (x[:, 11].abs() > 50).any()  # clips and altitude hit
+    _assert_same(fast(x, c, w), ref(x, c, w), rel)
+    # leading batch dims and broadcasting: (4, 8, 12) against (8, 4) commands, (3,) wind
+    xb, cb = x[:32].view(4, 8, 12), c[:8]
+    _assert_same(fast(xb, cb, w[0]), ref(xb, cb, w[0]), rel)
+    _assert_same(fast(x[0], c[0], w[0]), ref(x[0], c[0], w[0]), rel)  # unbatched
+
+
+@pytest.mark.parametrize("scheme", ["heun", "euler"])
+@pytest.mark.parametrize(("dtype", "rel"), [(F64, 1e-12), (torch.float32, 1e-6)])
+def test_fast_kinematic_step_equals_the_frozen_reference(scheme: str, dtype: torch.dtype,
+                                                         rel: float) -> None:
+    x, _, _ = _wide_batch(1024, dtype, seed=1)
+    nxt = x[:, :6] * 1.01 + 0.01
+    _assert_same(kinematic_step(x, nxt, DT, attitude_scheme=scheme),
+                 reference_kinematic_step(x, nxt, DT, scheme), rel)
+    # broadcast: one state, many next dynamic states
+    _assert_same(kinematic_step(x[0], nxt.view(4, 256, 6), DT, attitude_scheme=scheme),
+                 reference_kinematic_step(x[0], nxt.view(4, 256, 6), DT, scheme), rel)
+    angles = x[:64, 6:9]
+    rot = body_to_ned(angles[:, 0], angles[:, 1], angles[:, 2])
+    _assert_same(rot, _reference_rotation(angles[:, 0], angles[:, 1], angles[:, 2]), rel)
+    _assert_same(euler_rates(angles, x[:64, 3:6]), _reference_euler_rates(angles, x[:64, 3:6]),
+                 rel)
+
+
+def test_fast_prior_gradients_equal_the_reference() -> None:
+    # Gradients to the inputs and, with trainable=True, to every coefficient.
+    cfg = _cfg_plain(trainable=True)
+    fast = C172Prior(**cfg).double()
+    x, c, w = (t.requires_grad_() for t in _wide_batch(64, F64, seed=2))
+    weights = torch.randn(64, 12, generator=torch.Generator().manual_seed(3), dtype=F64)
+    (fast(x, c, w) * weights).sum().backward()
+    grads_fast = [t.grad.clone() for t in (x, c, w)] + [fast.coefficients.grad.clone()]
+    for t in (x, c, w):
+        t.grad = None
+    coeff = fast.coefficients.detach().clone().requires_grad_()
+    ref = ReferencePrior(cfg, F64, coefficients=coeff)
+    (ref(x, c, w) * weights).sum().backward()
+    grads_ref = [t.grad for t in (x, c, w)] + [coeff.grad]
+    for name, got, want in zip(("state", "control", "wind", "coefficients"), grads_fast,
+                               grads_ref):
+        assert torch.isfinite(got).all(), name
+        torch.testing.assert_close(got, want, rtol=1e-9, atol=1e-9 * float(want.abs().max()),
+                                   msg=name)
+    assert (grads_fast[3] != 0).sum() == len(COEFFICIENT_NAMES)  # every coefficient matters
+
+
+def test_fast_path_follows_changed_buffers_and_coefficients() -> None:
+    # The matrices are cached: in-place edits, load_state_dict and dtype moves must show.
+    prior = _build()
+    x, c, w = _wide_batch(16, torch.float32, seed=4)
+    before = prior(x, c, w)
+    state = prior.state_dict()
+    assert set(state) == {"mass_kg", "inertia", "inertia_inv", "aero_rp_offset",
+                          "thrust_offset", "coefficients"}  # checkpoints unchanged
+    cm = COEFFICIENT_NAMES.index("Cm_alpha")
+    state["coefficients"] = state["coefficients"].clone()
+    state["coefficients"][cm] *= 2.0
+    prior.load_state_dict(state)
+    cfg = _cfg_plain(Cm_alpha=2.0 * _config()["Cm_alpha"])
+    _assert_same(prior(x, c, w), ReferencePrior(cfg, torch.float32)(x, c, w), 1e-6)
+    with torch.no_grad():
+        prior.mass_kg.mul_(2.0)  # in place
+    assert not torch.allclose(prior(x, c, w)[:, 0:3], before[:, 0:3])
+    prior.mass_kg.div_(2.0)
+    prior.coefficients[cm] /= 2.0
+    _assert_same(prior(x, c, w), before, 1e-6)
+    double = prior.double()(x.double(), c.double(), w.double())
+    assert double.dtype == F64
+    _assert_same(double, ReferencePrior(_cfg_plain(), F64)(x.double(), c.double(), w.double()),
+                 1e-10)
+
+
+def test_forward_agrees_with_forces_moments_breakdown(prior: C172Prior) -> None:
+    # `forces_moments` (the readable per-source breakdown) and the fused forward agree.
+    x, c, w = _wide_batch(256, F64, seed=5)
+    fm = prior.forces_moments(x, c, w)
+    omega, uvw = x[:, 3:6], x[:, 0:3]
+    g = prior.gravity_mps2
+    theta, phi = x[:, 7], x[:, 6]
+    gravity = torch.stack((-g * torch.sin(theta), g * torch.sin(phi) * torch.cos(theta),
+                           g * torch.cos(phi) * torch.cos(theta)), dim=-1)
+    uvw_dot = ((fm["aero_force"] + fm["thrust_force"]) / prior.mass_kg + gravity
+               - torch.linalg.cross(omega, uvw, dim=-1))
+    moment = fm["aero_moment"] + fm["thrust_moment"]
+    rhs = moment - torch.linalg.cross(omega, omega @ prior.inertia.T, dim=-1)
+    out = prior(x, c, w)
+    _assert_same(out[:, 0:3], uvw_dot, 1e-10)
+    _assert_same(out[:, 3:6], rhs @ prior.inertia_inv.T, 1e-10)

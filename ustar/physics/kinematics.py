@@ -3,14 +3,105 @@
 Conventions (SPEC §1.1): body axes x forward, y right, z down; NED Earth axes; Euler angles
 in the aerospace 3-2-1 order (psi about down, theta about the new y, phi about the new x).
 ``psi`` is kept unwrapped (continuous): nothing here ever wraps it.
+
+Speed: these functions run several times per time step of every rollout and training batch,
+at batch sizes where each torch op costs microseconds of dispatch, whatever its size. So the
+attitude matrices are built with a handful of fused ops: the sines and cosines of all three
+angles once, then every entry of R (body to NED), R^T and E (body rates to Euler-angle rates)
+as a sum of two products of three factors gathered from one basis vector (`attitude_matrices`).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from ustar.types import DYNAMIC_DIM, STATE_DIM
+
+# Basis of `_basis`: cos(phi, theta, psi, 0), sin(phi, theta, psi, 0), 1/cos(theta).
+_B = {name: i for i, name in enumerate(("cf", "ct", "cp", "one", "sf", "st", "sp", "zero", "ict"))}
+_Term = tuple[str, str, str]
+_0: _Term = ("zero", "one", "one")
+
+#: Each matrix entry as ``first + sign * second`` of two three-factor products of the basis.
+#: R (v_ned = R v_body), row-major:
+_ROTATION: tuple[tuple[_Term, _Term, float], ...] = (
+    (("ct", "cp", "one"), _0, 1.0),                     # ct cp
+    (("sf", "st", "cp"), ("cf", "sp", "one"), -1.0),    # sf st cp - cf sp
+    (("cf", "st", "cp"), ("sf", "sp", "one"), 1.0),     # cf st cp + sf sp
+    (("ct", "sp", "one"), _0, 1.0),                     # ct sp
+    (("sf", "st", "sp"), ("cf", "cp", "one"), 1.0),     # sf st sp + cf cp
+    (("cf", "st", "sp"), ("sf", "cp", "one"), -1.0),    # cf st sp - sf cp
+    (_0, ("st", "one", "one"), -1.0),                   # -st
+    (("sf", "ct", "one"), _0, 1.0),                     # sf ct
+    (("cf", "ct", "one"), _0, 1.0),                     # cf ct
+)
+#: E (euler_dot = E omega) = [[1, sf tan(theta), cf tan(theta)], [0, cf, -sf],
+#: [0, sf/ct, cf/ct]]:
+_EULER_RATES: tuple[tuple[_Term, _Term, float], ...] = (
+    (("one", "one", "one"), _0, 1.0),
+    (("sf", "st", "ict"), _0, 1.0),
+    (("cf", "st", "ict"), _0, 1.0),
+    (_0, _0, 1.0),
+    (("cf", "one", "one"), _0, 1.0),
+    (_0, ("sf", "one", "one"), -1.0),
+    (_0, _0, 1.0),
+    (("sf", "ict", "one"), _0, 1.0),
+    (("cf", "ict", "one"), _0, 1.0),
+)
+_MATRICES = {
+    "R": _ROTATION,
+    "RT": tuple(_ROTATION[3 * j + i] for i in range(3) for j in range(3)),  # transpose
+    "E": _EULER_RATES,
+}
+_GATHER_CACHE: dict[tuple[tuple[str, ...], torch.device, torch.dtype], tuple[Tensor, Tensor]] = {}
+
+
+def _gather_plan(which: tuple[str, ...], x: Tensor) -> tuple[Tensor, Tensor]:
+    """Basis positions (factor 3, term 2, entry 9 n) and second-term signs for `which`."""
+    key = (which, x.device, x.dtype)
+    plan = _GATHER_CACHE.get(key)
+    if plan is None:
+        entries = [e for name in which for e in _MATRICES[name]]
+        index = torch.tensor(
+            [[[_B[entry[term][factor]] for entry in entries] for term in range(2)]
+             for factor in range(3)],
+            dtype=torch.long,
+        ).reshape(-1)
+        sign = torch.tensor([entry[2] for entry in entries], dtype=x.dtype)
+        plan = (index.to(x.device), sign.to(x.device))
+        _GATHER_CACHE[key] = plan
+    return plan
+
+
+def _basis(euler: Tensor) -> Tensor:
+    """(cos, sin of (phi, theta, psi, 0), 1/cos theta): shape (..., 9)."""
+    angles = F.pad(euler, (0, 1))  # the padded 0 gives the basis its exact 1 and 0
+    cos = torch.cos(angles)
+    return torch.cat((cos, torch.sin(angles), cos[..., 1:2].reciprocal()), dim=-1)
+
+
+def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
+    """Stacked attitude matrices at `euler`: any of ``"R"`` (body to NED), ``"RT"`` (NED to
+    body) and ``"E"`` (body rates to Euler-angle rates, singular at theta = ±90 deg).
+
+    Args:
+        euler: (phi, theta, psi) [rad].
+        which: the matrices, in output order.
+
+    Returns:
+        The matrices stacked on axis -3.
+
+    Shapes:
+        euler: (..., 3)  ->  (..., len(which), 3, 3)
+    """
+    n = 9 * len(which)
+    index, sign = _gather_plan(which, euler)
+    factors = _basis(euler).index_select(-1, index)
+    terms = factors[..., : 2 * n] * factors[..., 2 * n : 4 * n] * factors[..., 4 * n :]
+    entries = torch.addcmul(terms[..., :n], terms[..., n:], sign)
+    return entries.view(*euler.shape[:-1], len(which), 3, 3)
 
 
 def body_to_ned(phi: Tensor, theta: Tensor, psi: Tensor) -> Tensor:
@@ -27,15 +118,8 @@ def body_to_ned(phi: Tensor, theta: Tensor, psi: Tensor) -> Tensor:
     Shapes:
         phi, theta, psi: (...,)  ->  (..., 3, 3)
     """
-    cf, sf = torch.cos(phi), torch.sin(phi)
-    ct, st = torch.cos(theta), torch.sin(theta)
-    cp, sp = torch.cos(psi), torch.sin(psi)
-    rows = (
-        (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp),
-        (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
-        (-st, sf * ct, cf * ct),
-    )
-    return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
+    euler = torch.stack(torch.broadcast_tensors(phi, theta, psi), dim=-1)
+    return attitude_matrices(euler, ("R",))[..., 0, :, :]
 
 
 def euler_rates(euler: Tensor, rates: Tensor) -> Tensor:
@@ -51,12 +135,8 @@ def euler_rates(euler: Tensor, rates: Tensor) -> Tensor:
     Shapes:
         euler: (..., 3), rates: (..., 3)  ->  (..., 3)
     """
-    phi, theta = euler[..., 0], euler[..., 1]
-    p, q, r = rates.unbind(-1)
-    cf, sf = torch.cos(phi), torch.sin(phi)
-    ct, tt = torch.cos(theta), torch.tan(theta)
-    q_sf_r_cf = q * sf + r * cf
-    return torch.stack((p + q_sf_r_cf * tt, q * cf - r * sf, q_sf_r_cf / ct), dim=-1)
+    e = attitude_matrices(euler, ("E",))[..., 0, :, :]
+    return (e @ rates.unsqueeze(-1)).squeeze(-1)
 
 
 def ned_velocity(euler: Tensor, uvw: Tensor) -> Tensor:
@@ -65,7 +145,7 @@ def ned_velocity(euler: Tensor, uvw: Tensor) -> Tensor:
     Shapes:
         euler: (..., 3), uvw: (..., 3)  ->  (..., 3)
     """
-    rot = body_to_ned(euler[..., 0], euler[..., 1], euler[..., 2])  # (..., 3, 3)
+    rot = attitude_matrices(euler, ("R",))[..., 0, :, :]
     return (rot @ uvw.unsqueeze(-1)).squeeze(-1)
 
 
@@ -106,25 +186,24 @@ def kinematic_step(
             f"kinematic_step.attitude_scheme: got {attitude_scheme!r}; use one of "
             f"{ATTITUDE_SCHEMES}."
         )
-    state, next_dynamic = torch.broadcast_tensors(state, _pad_like(next_dynamic, state))
-    next_dynamic = next_dynamic[..., :DYNAMIC_DIM]
+    if state.shape[:-1] != next_dynamic.shape[:-1]:
+        batch = torch.broadcast_shapes(state.shape[:-1], next_dynamic.shape[:-1])
+        state = state.expand(*batch, STATE_DIM)
+        next_dynamic = next_dynamic.expand(*batch, DYNAMIC_DIM)
     euler0, pos0 = state[..., 6:9], state[..., 9:12]
-    rate0 = euler_rates(euler0, state[..., 3:6])
+    # R(x_k) @ (u, v, w)_k and E(x_k) @ (p, q, r)_k in one product
+    mats0 = attitude_matrices(euler0, ("R", "E"))  # (..., 2, 3, 3)
+    vec0 = state[..., 0:6].unflatten(-1, (2, 3)).unsqueeze(-1)  # (uvw, pqr)
+    vel0, rate0 = (mats0 @ vec0).squeeze(-1).unbind(-2)
     predictor = euler0 + dt * rate0
     if attitude_scheme == "euler":
         euler1 = predictor
     else:
-        euler1 = euler0 + 0.5 * dt * (rate0 + euler_rates(predictor, next_dynamic[..., 3:6]))
-    vel0 = ned_velocity(euler0, state[..., 0:3])
+        rate1 = euler_rates(predictor, next_dynamic[..., 3:6])
+        euler1 = euler0 + 0.5 * dt * (rate0 + rate1)
     vel1 = ned_velocity(euler1, next_dynamic[..., 0:3])
     pos1 = pos0 + 0.5 * dt * (vel0 + vel1)
     return torch.cat((next_dynamic, euler1, pos1), dim=-1)
-
-
-def _pad_like(dynamic: Tensor, state: Tensor) -> Tensor:
-    """Pad (..., 6) to (..., 12) with zeros so it broadcasts against the state's batch shape."""
-    pad = dynamic.new_zeros((*dynamic.shape[:-1], STATE_DIM - DYNAMIC_DIM))
-    return torch.cat((dynamic, pad), dim=-1)
 
 
 def _check_last_dim(x: Tensor, size: int, name: str) -> None:

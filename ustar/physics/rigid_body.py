@@ -17,11 +17,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ustar.physics.aero import AERO_COEFFICIENTS, SurfaceMap, aero_forces_moments
 from ustar.physics.atmosphere import isa_density
-from ustar.physics.kinematics import _check_last_dim, body_to_ned, euler_rates
+from ustar.physics.kinematics import _check_last_dim, attitude_matrices, body_to_ned
 from ustar.types import CONTROL_DIM, STATE_DIM, WIND_DIM
 
 #: Steady-state propeller model constants (see `C172Prior.thrust`).
@@ -183,6 +184,8 @@ class C172Prior(nn.Module):
             self.coefficients = nn.Parameter(values)
         else:
             self.register_buffer("coefficients", values)
+        self._static_cache: tuple | None = None  # see `_fast_matrices`
+        self._coefficient_cache: tuple | None = None
 
     # ------------------------------------------------------------------ pieces
     def coefficient_dict(self) -> dict[str, Tensor]:
@@ -251,6 +254,129 @@ class C172Prior(nn.Module):
             "density": density,
         }
 
+    # ------------------------------------------------------------------ fast path
+    # `forward` runs four times per RK4 step of every rollout and training batch, at batch
+    # sizes (1-256) where each torch op costs microseconds of dispatch whatever its size.
+    # So it computes the equations of `forces_moments` + Euler's equations with few fused
+    # ops: the attitude matrices from one gather (`attitude_matrices`); the command-to-
+    # surface map as one matrix product of (cmd, |cmd|); the linear aerodynamics as one
+    # matrix product over (alpha, beta, surface paths, p_hat, q_hat, r_hat, and their
+    # magnitudes); and the CG moments, the propeller and both equations of motion as a last
+    # one. Those matrices derive from the buffers and coefficients (`_fast_matrices`).
+    def _fast_matrices(self, dtype: torch.dtype, device: torch.device) -> dict[str, Tensor]:
+        """The fast path's matrices in `dtype` on `device`.
+
+        Cached until a buffer or the coefficients change (in place, by ``load_state_dict``
+        or an optimiser, or by ``.to()``); with trainable coefficients under autograd the
+        coefficient part is rebuilt on every call, so gradients reach the coefficients.
+        """
+        b = self._buffers
+        sources = (b["mass_kg"], b["inertia"], b["inertia_inv"], b["aero_rp_offset"],
+                   b["thrust_offset"])
+        key = (dtype, device, torch.is_inference_mode_enabled(),
+               tuple(map(id, sources)), tuple(t._version for t in sources))
+        cached = self._static_cache
+        if cached is None or cached[0] != key:
+            cached = (key, sources, self._static_matrices(sources, dtype, device))
+            self._static_cache = cached
+        static = cached[2]
+        coeff = self.coefficients
+        track = coeff.requires_grad and torch.is_grad_enabled()
+        ckey = (key, id(coeff), coeff._version)
+        cached = self._coefficient_cache
+        if not track and cached is not None and cached[0] == ckey:
+            return cached[2]
+        matrices = self._coefficient_matrices(static, coeff.to(device, dtype))
+        if not track:
+            self._coefficient_cache = (ckey, coeff, matrices)
+        return matrices
+
+    def _static_matrices(self, sources: tuple[Tensor, ...], dtype: torch.dtype,
+                         device: torch.device) -> dict[str, Tensor]:
+        """Parts of the fast path's matrices that do not depend on the coefficients."""
+        mass, inertia, inertia_inv, r_a, r_t = (t.detach().to(device, dtype) for t in sources)
+        kw = {"dtype": dtype, "device": device}
+        sm, geo = self.surfaces, self.geometry
+        # Surface paths (elevator, left aileron, right aileron, rudder) from (cmd, |cmd|):
+        # the zero-centred scale "max * c if c >= 0 else -min * c" is a c + b |c|.
+        def slopes(rng: tuple[float, float]) -> tuple[float, float]:
+            lo, hi = rng
+            g = sm.gain_rad_per_deg
+            return 0.5 * (hi - lo) * g, 0.5 * (hi + lo) * g
+
+        surface = torch.zeros(4, 8, **kw)
+        for row, (rng, col, sign) in enumerate(((sm.elevator_range_deg, 0, 1.0),
+                                                (sm.aileron_range_deg, 1, 1.0),
+                                                (sm.aileron_range_deg, 1, -1.0),
+                                                (sm.rudder_range_deg, 2, 1.0))):
+            a, c = slopes(rng)
+            surface[row, col], surface[row, 4 + col] = sign * a, c
+        (al_lo, al_hi), lim, inf = sm.aileron_limits_rad, sm.elevator_limit_rad, float("inf")
+        # Equations of motion: inputs [F_aero (3), aero loads (6), w x v (3), w x Jw (3),
+        # R's last row (3), (V, V_uw) (2), throttle, throttle^2, 1].
+        eom = torch.zeros(6, _EOM_INPUTS, **kw)
+        eye = torch.eye(3, **kw)
+        eom[0:3, 0:3] = eye / mass
+        eom[0:3, 9:12] = -eye
+        eom[0:3, 15:18] = self.gravity_mps2 * eye  # R^T (0, 0, g) is g times R's last row
+        skew_a = torch.zeros(3, 3, **kw)  # r_a x F = skew_a @ F (aero moment to the CG)
+        skew_a[0, 1], skew_a[0, 2], skew_a[1, 2] = -r_a[2], r_a[1], -r_a[0]
+        skew_a = skew_a - skew_a.T
+        eom[3:6, 0:3] = inertia_inv @ skew_a
+        eom[3:6, 6:9] = inertia_inv
+        eom[3:6, 12:15] = -inertia_inv
+        # per newton of thrust along body x: force / m and moment (r_t x e_x) through J^-1
+        thrust_dir = torch.zeros(6, **kw)
+        thrust_dir[0] = 1.0 / mass
+        zero = torch.zeros((), **kw)
+        thrust_dir[3:6] = inertia_inv @ torch.stack((zero, r_t[2], -r_t[1]))
+        roll_dir = torch.zeros(6, **kw)  # per N m of propeller torque about body x
+        roll_dir[3:6] = inertia_inv[:, 0]
+        span, chord = geo["wing_span_m"], geo["chord_m"]
+        qbar_area = 0.5 * geo["wing_area_m2"]
+        if not self.density_follows_pos_d:
+            qbar_area *= self.nominal_density  # constant density: qbar S = this * V^2
+        rho_ratio = 1.0 if self.density_follows_pos_d else (
+            self.nominal_density / self.thrust_reference_density_kgm3)
+        return {
+            "control_lo": torch.tensor([-1.0, -1.0, -1.0, 0.0], **kw),
+            "control_hi": torch.ones(4, **kw),
+            "surface": surface,
+            "surface_bias": torch.tensor([sm.elevator_bias_rad, 0.0, 0.0, 0.0], **kw),
+            "surface_lo": torch.tensor([-lim, al_lo, al_lo, -inf], **kw),
+            "surface_hi": torch.tensor([lim, al_hi, al_hi, inf], **kw),
+            "speed": torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 1.0]], **kw),
+            "speed_bias": torch.tensor([0.0, 1e-12], **kw),  # (V^2, u^2 + w^2 + 1e-12)
+            "wv_index": torch.tensor([2, 1], device=device),  # atan2 numerators (w, v)
+            "tw2b_index": torch.tensor(_TW2B_INDEX, device=device),
+            "tw2b_sign": torch.tensor(_TW2B_SIGN, **kw),
+            "half_ref_length": torch.tensor([0.5 * span, 0.5 * chord, 0.5 * span], **kw),
+            "aero_index": torch.tensor(_AERO_INDEX, device=device),
+            "aero_scale": torch.tensor(_AERO_SCALE, **kw) * torch.tensor(
+                [1.0, 1.0, 1.0, span, chord, span], **kw).unsqueeze(1) * qbar_area,
+            "thrust_index": torch.tensor(_THRUST_INDEX, device=device),
+            "inertia": inertia,
+            "eom": eom,
+            "thrust_dir": thrust_dir,
+            "roll_dir": roll_dir,
+            "rho_ratio": torch.tensor(rho_ratio, **kw),
+        }
+
+    def _coefficient_matrices(self, k: dict[str, Tensor], coeff: Tensor) -> dict[str, Tensor]:
+        """The aerodynamic matrix and the equations-of-motion matrix from the coefficients."""
+        padded = F.pad(coeff, (0, 1))  # index len(COEFFICIENT_NAMES) reads 0
+        aero = padded[k["aero_index"]] * k["aero_scale"]  # (6, 1 + 18): bias, weights
+        t0, t1, t2, tv, torque0, torque_per_n = coeff[k["thrust_index"]].unbind()
+        thrust_dir = k["thrust_dir"] + torque_per_n * k["roll_dir"]  # torque reaction k T
+        # thrust (rho/rho_ref)(T0 + T1 t + T2 t^2 + Tv V) on (V, V_uw, t, t^2, 1)
+        weights = torch.stack((tv, torch.zeros_like(tv), t1, t2, t0)) * k["rho_ratio"]
+        thrust = thrust_dir.unsqueeze(1) * weights  # (6, 5)
+        thrust = thrust + (torque0 * k["rho_ratio"]) * torch.nn.functional.pad(
+            k["roll_dir"].unsqueeze(1), (4, 0))
+        eom = torch.cat((k["eom"][:, :18], thrust), dim=1)
+        return {**k, "aero_weight": aero[:, 1:], "aero_bias": aero[:, 0],
+                "eom": eom[:, :-1], "eom_bias": eom[:, -1], "eom_full": eom}
+
     # ------------------------------------------------------------------ f_phys
     def forward(self, state: Tensor, control: Tensor, wind: Tensor) -> Tensor:
         """Time derivative of the 12 states.
@@ -272,31 +398,112 @@ class C172Prior(nn.Module):
         _check_last_dim(state, STATE_DIM, "state")
         _check_last_dim(control, CONTROL_DIM, "control")
         _check_last_dim(wind, WIND_DIM, "wind")
-        batch = torch.broadcast_shapes(state.shape[:-1], control.shape[:-1], wind.shape[:-1])
-        state = state.expand(*batch, STATE_DIM)
-        control = control.expand(*batch, CONTROL_DIM)
-        wind = wind.expand(*batch, WIND_DIM)
+        batch = state.shape[:-1]
+        if not batch == control.shape[:-1] == wind.shape[:-1]:
+            batch = torch.broadcast_shapes(batch, control.shape[:-1], wind.shape[:-1])
+            state = state.expand(*batch, STATE_DIM)
+            control = control.expand(*batch, CONTROL_DIM)
+            wind = wind.expand(*batch, WIND_DIM)
+        dtype = state.dtype
+        if not control.dtype == wind.dtype == self.mass_kg.dtype == dtype:
+            dtype = torch.promote_types(torch.promote_types(dtype, control.dtype),
+                                        torch.promote_types(wind.dtype, self.mass_kg.dtype))
+            state, control, wind = state.to(dtype), control.to(dtype), wind.to(dtype)
+        k = self._fast_matrices(dtype, state.device)
 
-        fm = self.forces_moments(state, control, wind)
-        uvw, omega, euler = state[..., 0:3], state[..., 3:6], state[..., 6:9]
-        phi, theta = euler[..., 0], euler[..., 1]
-        g = self.gravity_mps2
-        gravity_body = torch.stack(
-            (-g * torch.sin(theta), g * torch.sin(phi) * torch.cos(theta),
-             g * torch.cos(phi) * torch.cos(theta)), dim=-1,
-        )
-        force = fm["aero_force"] + fm["thrust_force"]
-        # Translational: m (v_dot + omega x v) = F + m g (Earth-relative body velocity).
-        uvw_dot = force / self.mass_kg + gravity_body - torch.linalg.cross(omega, uvw, dim=-1)
-        # Rotational (Euler's equations): J omega_dot = M - omega x J omega.
-        moment = fm["aero_moment"] + fm["thrust_moment"]
-        j_omega = (self.inertia @ omega.unsqueeze(-1)).squeeze(-1)
-        rhs = moment - torch.linalg.cross(omega, j_omega, dim=-1)
-        omega_dot = (self.inertia_inv @ rhs.unsqueeze(-1)).squeeze(-1)
-        euler_dot = euler_rates(euler, omega)
-        rot = body_to_ned(phi, theta, euler[..., 2])
-        pos_dot = (rot @ uvw.unsqueeze(-1)).squeeze(-1)
-        return torch.cat((uvw_dot, omega_dot, euler_dot, pos_dot), dim=-1)
+        # Attitude: (R uvw, E omega) in one product, R^T wind. (Every tensor here stays
+        # under 32768 elements at batch 256: larger ones start a thread pool, which costs
+        # more than it saves at this size.)
+        uvw, omega = state[..., 0:3], state[..., 3:6]
+        mats = attitude_matrices(state[..., 6:9], ("R", "E"))  # (..., 2, 3, 3)
+        kin = (mats @ state[..., 0:6].view(*batch, 2, 3, 1)).view(*batch, 6)
+        wind_body = (wind.unsqueeze(-2) @ mats[..., 0, :, :]).view(*batch, 3)  # R^T wind
+        air = uvw - wind_body  # relative airflow
+
+        # Surface paths: clip the commands, zero-centred scales, bias, actuator clips.
+        cmd = torch.clamp(control, k["control_lo"], k["control_hi"])
+        paths = torch.clamp(F.linear(torch.cat((cmd, cmd.abs()), dim=-1), k["surface"],
+                                     k["surface_bias"]), k["surface_lo"], k["surface_hi"])
+
+        # Airspeed, alpha = atan2(w, u), beta = atan2(v, sqrt(u^2 + w^2)), Tw2b(alpha, beta).
+        speeds = F.linear(air * air, k["speed"], k["speed_bias"]).sqrt()  # (V, V_uw)
+        angles = torch.atan2(air.index_select(-1, k["wv_index"]),
+                             torch.cat((air[..., 0:1], speeds[..., 1:2]), dim=-1))
+        ab = F.pad(angles, (0, 1))
+        pairs = torch.cat((torch.cos(ab), torch.sin(ab)), dim=-1).index_select(
+            -1, k["tw2b_index"])
+        tw2b = (pairs[..., :9] * pairs[..., 9:] * k["tw2b_sign"]).view(*batch, 3, 3)
+
+        # Linear aerodynamics: (-D, Y, -L, l, m, n) in N and N m, wind/body axes.
+        floor = speeds[..., 0:1].clamp_min(self.geometry["min_airspeed_mps"])
+        rates_hat = omega * k["half_ref_length"] / floor  # p b/2V, q c/2V, r b/2V
+        head = torch.cat((angles, paths, rates_hat), dim=-1)
+        coeffs = F.linear(torch.cat((head, head.abs()), dim=-1), k["aero_weight"],
+                          k["aero_bias"])
+        if self.density_follows_pos_d:
+            rho = self.density(state).unsqueeze(-1)
+            loads = coeffs * (floor * floor * rho)
+        else:
+            loads = coeffs * (floor * floor)
+        force_a = (tw2b * loads[..., None, 0:3]).sum(-1)  # Tw2b @ (-D, Y, -L)
+
+        # m (v_dot + w x v) = F + m g and J w_dot = M - w x J w, with the propeller.
+        throttle = cmd[..., 3:4]
+        inputs = [force_a, loads, torch.linalg.cross(omega, uvw, dim=-1),
+                  torch.linalg.cross(omega, F.linear(omega, k["inertia"]), dim=-1),
+                  mats[..., 0, 2, :]]
+        if self.density_follows_pos_d:
+            ratio = rho / self.thrust_reference_density_kgm3
+            tail = torch.cat((speeds, throttle, throttle * throttle, torch.ones_like(throttle)),
+                             dim=-1) * ratio
+            accel = F.linear(torch.cat((*inputs, tail), dim=-1), k["eom_full"])
+        else:
+            accel = F.linear(torch.cat((*inputs, speeds, throttle, throttle * throttle), dim=-1),
+                             k["eom"], k["eom_bias"])
+        return torch.cat((accel, kin[..., 3:6], kin[..., 0:3]), dim=-1)  # E w, R v
+
+
+def _aero_tables() -> tuple[list[list[int]], list[list[float]]]:
+    """Coefficient index and factor of each entry of the (6, 19) aerodynamic matrix.
+
+    Rows: -D, Y, -L, l, m, n (wind-axis forces as JSBSim's Tw2b takes them, body moments);
+    columns: bias, then the features alpha, beta, elevator, left aileron, right aileron,
+    rudder, p_hat, q_hat, r_hat and the magnitudes of those nine. The effective aileron is
+    (left - right) / 2.
+    """
+    columns = ("1", "alpha", "beta", "de", "dal", "dar", "dr", "p", "q", "r",
+               "|alpha|", "|beta|", "|de|")
+    rows: tuple[tuple[float, dict[str, str]], ...] = (
+        (-1.0, {"1": "CD_0", "alpha": "CD_alpha", "|beta|": "CD_beta_abs",
+                "|de|": "CD_de_abs"}),
+        (1.0, {"beta": "CY_beta", "p": "CY_p", "r": "CY_r", "da": "CY_da", "dr": "CY_dr"}),
+        (-1.0, {"1": "CL_0", "alpha": "CL_alpha", "q": "CL_q", "de": "CL_de"}),
+        (1.0, {"beta": "Cl_beta", "p": "Cl_p", "r": "Cl_r", "da": "Cl_da", "dr": "Cl_dr"}),
+        (1.0, {"1": "Cm_0", "alpha": "Cm_alpha", "q": "Cm_q", "de": "Cm_de"}),
+        (1.0, {"beta": "Cn_beta", "p": "Cn_p", "r": "Cn_r", "da": "Cn_da", "dr": "Cn_dr"}),
+    )
+    absent = len(COEFFICIENT_NAMES)  # reads the zero appended to the coefficient vector
+    n_cols = 1 + 18
+    index = [[absent] * n_cols for _ in rows]
+    scale = [[0.0] * n_cols for _ in rows]
+    for i, (sign, row) in enumerate(rows):
+        for name, coefficient in row.items():
+            targets = {"da": (("dal", 0.5), ("dar", -0.5))}.get(name, ((name, 1.0),))
+            for col, factor in targets:
+                j = columns.index(col)
+                index[i][j], scale[i][j] = COEFFICIENT_NAMES.index(coefficient), sign * factor
+    return index, scale
+
+
+_EOM_INPUTS = 23
+_AERO_INDEX, _AERO_SCALE = _aero_tables()
+_THRUST_INDEX = [COEFFICIENT_NAMES.index(n) for n in THRUST_COEFFICIENTS]
+# Tw2b = [[ca cb, -ca sb, -sa], [sb, cb, 0], [sa cb, -sa sb, ca]] from the basis
+# (ca, cb, 1, sa, sb, 0), each entry sign * first * second.
+_TW2B_TERMS = ((0, 1, 1.0), (0, 4, -1.0), (3, 2, -1.0), (4, 2, 1.0), (1, 2, 1.0), (5, 2, 1.0),
+               (3, 1, 1.0), (3, 4, 1.0), (0, 2, 1.0))
+_TW2B_INDEX = [a for a, _, _ in _TW2B_TERMS] + [b for _, b, _ in _TW2B_TERMS]
+_TW2B_SIGN = [s for _, _, s in _TW2B_TERMS]
 
 
 def _pair(values: Sequence[float], name: str) -> tuple[float, float]:
