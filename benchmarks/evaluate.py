@@ -20,24 +20,13 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from ustar.data.episodes import load_dataset
-from ustar.eval.evaluate import cost
+from ustar.eval.evaluate import cost, median_ms
 from ustar.eval.run import evaluate_run, load_run
 from ustar.models.rollout import rollout
 from ustar.training import run
 from ustar.utils.build import to_plain
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
-
-
-def median_ms(fn, repeats: int = 20, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1000.0 * float(np.median(times))
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -314,6 +314,18 @@ def gate_statistics(pred: dict[str, np.ndarray], dt: float, prefix: str) -> dict
     return out
 
 
+def median_ms(fn: Callable[[], Any], repeats: int = 20, warmup: int = 3) -> float:
+    """Median wall time of `fn()` in milliseconds, after `warmup` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1000.0 * float(np.median(times))
+
+
 @torch.no_grad()
 def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
          settings: dict[str, Any]) -> dict[str, Any]:
@@ -323,28 +335,18 @@ def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
     reps, warm = int(settings["repeats"]), int(settings["warmup"])
     out: dict[str, Any] = {"cost/params": float(sum(p.numel() for p in net.parameters()))}
 
-    def median_ms(fn: Any) -> float:
-        for _ in range(warm):
-            fn()
-        times = []
-        for _ in range(reps):
-            start = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - start)
-        return 1000.0 * float(np.median(times))
-
     for bs in settings["batch_sizes"]:
         idx = [i % len(data) for i in range(int(bs))]
         batch = data.__getitems__(idx)
         out[f"cost/one_step_ms_b{bs}"] = median_ms(
-            lambda b=batch: net(b.states, b.controls, b.wind))
+            lambda b=batch: net(b.states, b.controls, b.wind), reps, warm)
     steps = 50
     ep = [e for e in episodes if e.length >= history + steps][: len(episodes)]
     states = torch.from_numpy(np.stack([e.states[:history] for e in ep])).float()
     controls = torch.from_numpy(np.stack([e.controls[: history + steps] for e in ep])).float()
     wind = torch.from_numpy(np.stack([e.wind[: history + steps] for e in ep])).float()
     out["cost/rollout_ms_per_step"] = median_ms(
-        lambda: rollout(net, states, controls, wind, steps)) / steps
+        lambda: rollout(net, states, controls, wind, steps), reps, warm) / steps
     out["cost/rollout_batch"] = float(len(ep))
     out["cost/device"] = str(next(iter(net.norm.buffers())).device) + (
         f" ({torch.get_num_threads()} threads)")
