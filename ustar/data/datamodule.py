@@ -109,7 +109,8 @@ class FlightDataModule(L.LightningDataModule):
     def _loader(self, data: WindowDataset, shuffle: bool) -> DataLoader:
         generator = torch.Generator().manual_seed(self.seed) if shuffle else None
         return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle,
-                          generator=generator, collate_fn=identity_collate,
+                          generator=generator,
+                          collate_fn=identity_collate,  # type: ignore[arg-type]
                           num_workers=self.num_workers,
                           persistent_workers=self.num_workers > 0)
 

@@ -28,7 +28,14 @@ from ustar.metrics import regression_metrics
 from ustar.metrics.functional import coverage_curve, nominal_levels
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
-from ustar.types import DYNAMIC_DIM, JSB_POSITION_NAMES, POSITION_SLICE, STATE_GROUPS, STATE_NAMES
+from ustar.types import (
+    DYNAMIC_DIM,
+    JSB_POSITION_NAMES,
+    POSITION_SLICE,
+    STATE_GROUPS,
+    STATE_NAMES,
+    Window,
+)
 
 
 @dataclass
@@ -162,7 +169,7 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         m[k.replace(f"{p}rmse", f"{p}one_step_rmse")] = float(v)
     m.update(_group_rmse(err, p))
     coverage = None
-    if "std" in pred:
+    if z_std is not None:
         nominal, observed = coverage_curve(z(pred["mean"]), z_std, z(pred["target"]), levels)
         coverage = (nominal.numpy(), observed.numpy())
         zc = float(torch.distributions.Normal(0, 1).icdf(
@@ -338,8 +345,10 @@ def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
     for bs in settings["batch_sizes"]:
         idx = [i % len(data) for i in range(int(bs))]
         batch = data.__getitems__(idx)
-        out[f"cost/one_step_ms_b{bs}"] = median_ms(
-            lambda b=batch: net(b.states, b.controls, b.wind), reps, warm)
+        def forward(b: Window = batch) -> Any:
+            return net(b.states, b.controls, b.wind)
+
+        out[f"cost/one_step_ms_b{bs}"] = median_ms(forward, reps, warm)
     steps = 50
     ep = [e for e in episodes if e.length >= history + steps][: len(episodes)]
     states = torch.from_numpy(np.stack([e.states[:history] for e in ep])).float()

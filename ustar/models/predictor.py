@@ -41,6 +41,13 @@ INPUT_DIM = STATE_DIM + CONTROL_DIM + WIND_DIM
 class Normalizer(nn.Module):
     """Training-set statistics as buffers: they travel with the state dict (SPEC §2)."""
 
+    state_mean: Tensor
+    state_std: Tensor
+    input_mean: Tensor
+    input_std: Tensor
+    delta_std: Tensor
+    fitted: Tensor
+
     def __init__(self) -> None:
         super().__init__()
         self.register_buffer("state_mean", torch.zeros(STATE_DIM))
@@ -89,18 +96,20 @@ class NextStatePredictor(nn.Module):
         self.norm = Normalizer()
         self.physics = build(physics) if physics is not None else None
         self.encoder: nn.Module | None = None
+        width = 0
         self.head: nn.Module | None = None
         if encoder is not None:
             spec = dict(encoder)
             self.encoder = make_encoder(spec.pop("name"), INPUT_DIM, **spec)
+            width = int(self.encoder.out_features)  # type: ignore[arg-type]
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM
-            self.head = ResidualHead(self.encoder.out_features, out, **(head or {}))
+            self.head = ResidualHead(width, out, **(head or {}))
         self.gate = None
         self.log_lambda: nn.Parameter | None = None
         if gate is not None:
             assert self.encoder is not None
-            gate_in = self.encoder.out_features + 2 * DYNAMIC_DIM
+            gate_in = width + 2 * DYNAMIC_DIM
             self.gate = SigmoidGate(gate_in, DYNAMIC_DIM, **gate)
             # lambda = exp(log_lambda) stays positive: the physics branch can shrink, not flip
             self.log_lambda = nn.Parameter(torch.tensor(float(lambda_init)).log())
@@ -109,7 +118,7 @@ class NextStatePredictor(nn.Module):
             if self.encoder is None:
                 raise ValueError("the Gaussian head reads the encoder's features: "
                                  "model.net.uncertainty needs model.net.encoder")
-            self.variance = GaussianHead(self.encoder.out_features, STATE_DIM, **uncertainty)
+            self.variance = GaussianHead(width, STATE_DIM, **uncertainty)
         # Stage switches (SPEC §3.1, set by StageSchedule): stage 1 holds gate and lambda at 1.
         self.gate_fixed = False
 

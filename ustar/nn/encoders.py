@@ -39,20 +39,17 @@ class TCNEncoder(nn.Module):
                  kernel_size: int = 3) -> None:
         super().__init__()
         self.inp = nn.Conv1d(in_features, hidden, 1)
-        self.blocks = nn.ModuleList()
-        for i in range(blocks):
-            d = 2**i
-            self.blocks.append(nn.ModuleList([
-                nn.Conv1d(hidden, hidden, kernel_size, dilation=d),
-                nn.Conv1d(hidden, hidden, kernel_size, dilation=d),
-            ]))
+        self.first = nn.ModuleList(nn.Conv1d(hidden, hidden, kernel_size, dilation=2**i)
+                                   for i in range(blocks))
+        self.second = nn.ModuleList(nn.Conv1d(hidden, hidden, kernel_size, dilation=2**i)
+                                    for i in range(blocks))
         self.pads = [(kernel_size - 1) * 2**i for i in range(blocks)]
         self.out_features = hidden
 
     def forward(self, x: Tensor) -> Tensor:
         """Shapes: x (B, H, F) -> (B, hidden)."""
         h = self.inp(x.transpose(1, 2))  # (B, hidden, H)
-        for (c1, c2), pad in zip(self.blocks, self.pads):
+        for c1, c2, pad in zip(self.first, self.second, self.pads):
             y = torch.relu(c1(nn.functional.pad(h, (pad, 0))))  # left pad: causal
             y = c2(nn.functional.pad(y, (pad, 0)))
             h = torch.relu(h + y)
@@ -70,6 +67,7 @@ class TransformerEncoder(nn.Module):
         freq = torch.exp(torch.arange(0, d_model, 2) * (-math.log(10000.0) / d_model))
         pe = torch.zeros(max_len, d_model)
         pe[:, 0::2], pe[:, 1::2] = torch.sin(pos * freq), torch.cos(pos * freq)
+        self.positions: Tensor
         self.register_buffer("positions", pe, persistent=False)
         layer = nn.TransformerEncoderLayer(d_model, heads, dim_feedforward, dropout,
                                            batch_first=True, norm_first=True)
