@@ -297,6 +297,7 @@ class C172Prior(nn.Module):
         mass, inertia, inertia_inv, r_a, r_t = (t.detach().to(device, dtype) for t in sources)
         kw = {"dtype": dtype, "device": device}
         sm, geo = self.surfaces, self.geometry
+
         # Surface paths (elevator, left aileron, right aileron, rudder) from (cmd, |cmd|):
         # the zero-centred scale "max * c if c >= 0 else -min * c" is a c + b |c|.
         def slopes(rng: tuple[float, float]) -> tuple[float, float]:
@@ -312,25 +313,30 @@ class C172Prior(nn.Module):
             a, c = slopes(rng)
             surface[row, col], surface[row, 4 + col] = sign * a, c
         (al_lo, al_hi), lim, inf = sm.aileron_limits_rad, sm.elevator_limit_rad, float("inf")
-        # Equations of motion: inputs [F_aero (3), aero loads (6), w x v (3), w x Jw (3),
-        # R's last row (3), (V, V_uw) (2), throttle, throttle^2, 1].
-        eom = torch.zeros(6, _EOM_INPUTS, **kw)
+
+        # The last product, see `_EOM_COLUMNS`: rows (u v w p q r)_dot, euler_dot, pos_dot.
+        col = _EOM_COLUMNS
+        eom = torch.zeros(12, col["speeds"], **kw)  # + thrust columns: `_coefficient_matrices`
         eye = torch.eye(3, **kw)
-        eom[0:3, 0:3] = eye / mass
-        eom[0:3, 9:12] = -eye
-        eom[0:3, 15:18] = self.gravity_mps2 * eye  # R^T (0, 0, g) is g times R's last row
         skew_a = torch.zeros(3, 3, **kw)  # r_a x F = skew_a @ F (aero moment to the CG)
         skew_a[0, 1], skew_a[0, 2], skew_a[1, 2] = -r_a[2], r_a[1], -r_a[0]
         skew_a = skew_a - skew_a.T
-        eom[3:6, 0:3] = inertia_inv @ skew_a
-        eom[3:6, 6:9] = inertia_inv
-        eom[3:6, 12:15] = -inertia_inv
+        per_force = torch.cat((eye / mass, inertia_inv @ skew_a))  # (6, 3): F_aero -> accel
+        for n, (i, _j, _, _, sign) in enumerate(_TW2B_TERMS):  # F_aero_i += sign T_ij L_j
+            eom[0:6, col["tw2b_loads"] + n] = sign * per_force[:, i]
+        eom[3:6, col["loads"] + 3 : col["loads"] + 6] = inertia_inv
+        eom[0:3, col["w_x_v"] : col["w_x_v"] + 3] = -eye
+        eom[3:6, col["w_x_jw"] : col["w_x_jw"] + 3] = -inertia_inv
+        # R^T (0, 0, g) is g times R's last row (entries 6-8 of the flattened matrices)
+        eom[0:3, col["attitude"] + 6 : col["attitude"] + 9] = self.gravity_mps2 * eye
+        eom[6:9, col["kin"] + 3 : col["kin"] + 6] = eye  # E omega
+        eom[9:12, col["kin"] : col["kin"] + 3] = eye  # R uvw
         # per newton of thrust along body x: force / m and moment (r_t x e_x) through J^-1
-        thrust_dir = torch.zeros(6, **kw)
+        thrust_dir = torch.zeros(12, **kw)
         thrust_dir[0] = 1.0 / mass
         zero = torch.zeros((), **kw)
         thrust_dir[3:6] = inertia_inv @ torch.stack((zero, r_t[2], -r_t[1]))
-        roll_dir = torch.zeros(6, **kw)  # per N m of propeller torque about body x
+        roll_dir = torch.zeros(12, **kw)  # per N m of propeller torque about body x
         roll_dir[3:6] = inertia_inv[:, 0]
         span, chord = geo["wing_span_m"], geo["chord_m"]
         qbar_area = 0.5 * geo["wing_area_m2"]
@@ -338,6 +344,11 @@ class C172Prior(nn.Module):
             qbar_area *= self.nominal_density  # constant density: qbar S = this * V^2
         rho_ratio = 1.0 if self.density_follows_pos_d else (
             self.nominal_density / self.thrust_reference_density_kgm3)
+        # aerodynamic matrix: rows (-D, Y, -L, l, m, n) / qbar S times (1, 1, 1, b, c, b);
+        # the rate columns take p/V, q/V, r/V, so they carry b/2, c/2, b/2
+        column_scale = torch.ones(19, **kw)
+        column_scale[7:10] = torch.tensor([0.5 * span, 0.5 * chord, 0.5 * span], **kw)
+        row_scale = torch.tensor([1.0, 1.0, 1.0, span, chord, span], **kw) * qbar_area
         return {
             "control_lo": torch.tensor([-1.0, -1.0, -1.0, 0.0], **kw),
             "control_hi": torch.ones(4, **kw),
@@ -345,15 +356,13 @@ class C172Prior(nn.Module):
             "surface_bias": torch.tensor([sm.elevator_bias_rad, 0.0, 0.0, 0.0], **kw),
             "surface_lo": torch.tensor([-lim, al_lo, al_lo, -inf], **kw),
             "surface_hi": torch.tensor([lim, al_hi, al_hi, inf], **kw),
-            "speed": torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 1.0]], **kw),
-            "speed_bias": torch.tensor([0.0, 1e-12], **kw),  # (V^2, u^2 + w^2 + 1e-12)
-            "wv_index": torch.tensor([2, 1], device=device),  # atan2 numerators (w, v)
+            # (V^2, u^2 + w^2 + 1e-12, V^2 + 1e-12): 1e-12 keeps beta smooth at u = w = 0
+            "speed": torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0]], **kw),
+            "speed_bias": torch.tensor([0.0, 1e-12, 1e-12], **kw),
+            "angle_index": torch.tensor(_ANGLE_INDEX, device=device),
             "tw2b_index": torch.tensor(_TW2B_INDEX, device=device),
-            "tw2b_sign": torch.tensor(_TW2B_SIGN, **kw),
-            "half_ref_length": torch.tensor([0.5 * span, 0.5 * chord, 0.5 * span], **kw),
             "aero_index": torch.tensor(_AERO_INDEX, device=device),
-            "aero_scale": torch.tensor(_AERO_SCALE, **kw) * torch.tensor(
-                [1.0, 1.0, 1.0, span, chord, span], **kw).unsqueeze(1) * qbar_area,
+            "aero_scale": torch.tensor(_AERO_SCALE, **kw) * column_scale * row_scale[:, None],
             "thrust_index": torch.tensor(_THRUST_INDEX, device=device),
             "inertia": inertia,
             "eom": eom,
@@ -363,17 +372,18 @@ class C172Prior(nn.Module):
         }
 
     def _coefficient_matrices(self, k: dict[str, Tensor], coeff: Tensor) -> dict[str, Tensor]:
-        """The aerodynamic matrix and the equations-of-motion matrix from the coefficients."""
+        """The aerodynamic matrix and the last product's matrix from the coefficients."""
         padded = F.pad(coeff, (0, 1))  # index len(COEFFICIENT_NAMES) reads 0
         aero = padded[k["aero_index"]] * k["aero_scale"]  # (6, 1 + 18): bias, weights
         t0, t1, t2, tv, torque0, torque_per_n = coeff[k["thrust_index"]].unbind()
         thrust_dir = k["thrust_dir"] + torque_per_n * k["roll_dir"]  # torque reaction k T
-        # thrust (rho/rho_ref)(T0 + T1 t + T2 t^2 + Tv V) on (V, V_uw, t, t^2, 1)
-        weights = torch.stack((tv, torch.zeros_like(tv), t1, t2, t0)) * k["rho_ratio"]
-        thrust = thrust_dir.unsqueeze(1) * weights  # (6, 5)
-        thrust = thrust + (torque0 * k["rho_ratio"]) * torch.nn.functional.pad(
-            k["roll_dir"].unsqueeze(1), (4, 0))
-        eom = torch.cat((k["eom"][:, :18], thrust), dim=1)
+        # thrust (rho/rho_ref)(T0 + T1 t + T2 t^2 + Tv V) on (V, V_uw, V_eps, t, t^2, 1), and
+        # the propeller torque's constant (rho/rho_ref) L0
+        zero = torch.zeros_like(tv)
+        weights = torch.stack((tv, zero, zero, t1, t2, t0)) * k["rho_ratio"]
+        thrust = thrust_dir.unsqueeze(1) * weights  # (12, 6)
+        thrust = thrust + (torque0 * k["rho_ratio"]) * F.pad(k["roll_dir"].unsqueeze(1), (5, 0))
+        eom = torch.cat((k["eom"], thrust), dim=1)
         return {**k, "aero_weight": aero[:, 1:], "aero_bias": aero[:, 0],
                 "eom": eom[:, :-1], "eom_bias": eom[:, -1], "eom_full": eom}
 
@@ -411,33 +421,30 @@ class C172Prior(nn.Module):
             state, control, wind = state.to(dtype), control.to(dtype), wind.to(dtype)
         k = self._fast_matrices(dtype, state.device)
 
-        # Attitude: (R uvw, E omega) in one product, R^T wind. (Every tensor here stays
-        # under 32768 elements at batch 256: larger ones start a thread pool, which costs
+        # Attitude: (R uvw, E omega) in one product, then R^T wind. (Every tensor here stays
+        # under 32768 elements at batch 256: a larger one starts the thread pool, which costs
         # more than it saves at this size.)
         uvw, omega = state[..., 0:3], state[..., 3:6]
         mats = attitude_matrices(state[..., 6:9], ("R", "E"))  # (..., 2, 3, 3)
         kin = (mats @ state[..., 0:6].view(*batch, 2, 3, 1)).view(*batch, 6)
-        wind_body = (wind.unsqueeze(-2) @ mats[..., 0, :, :]).view(*batch, 3)  # R^T wind
-        air = uvw - wind_body  # relative airflow
+        air = uvw - (wind.unsqueeze(-2) @ mats[..., 0, :, :]).view(*batch, 3)  # v - R^T wind
 
         # Surface paths: clip the commands, zero-centred scales, bias, actuator clips.
         cmd = torch.clamp(control, k["control_lo"], k["control_hi"])
         paths = torch.clamp(F.linear(torch.cat((cmd, cmd.abs()), dim=-1), k["surface"],
                                      k["surface_bias"]), k["surface_lo"], k["surface_hi"])
 
-        # Airspeed, alpha = atan2(w, u), beta = atan2(v, sqrt(u^2 + w^2)), Tw2b(alpha, beta).
-        speeds = F.linear(air * air, k["speed"], k["speed_bias"]).sqrt()  # (V, V_uw)
-        angles = torch.atan2(air.index_select(-1, k["wv_index"]),
-                             torch.cat((air[..., 0:1], speeds[..., 1:2]), dim=-1))
-        ab = F.pad(angles, (0, 1))
-        pairs = torch.cat((torch.cos(ab), torch.sin(ab)), dim=-1).index_select(
-            -1, k["tw2b_index"])
-        tw2b = (pairs[..., :9] * pairs[..., 9:] * k["tw2b_sign"]).view(*batch, 3, 3)
+        # Airspeed, alpha = atan2(w, u), beta = atan2(v, V_uw) with V_uw = sqrt(u^2 + w^2),
+        # and the cosines and sines of both as ratios of (u, v, w, V_uw, V) rather than as
+        # cos/sin calls (which, like sqrt, start the thread pool at batch ~100 and up).
+        speeds = F.linear(air * air, k["speed"], k["speed_bias"]).sqrt()  # V, V_uw, V_eps
+        ratios = torch.cat((air, speeds), dim=-1).index_select(-1, k["angle_index"])
+        angles = torch.atan2(ratios[..., 0:2], ratios[..., 2:4])  # (alpha, beta)
+        trig = F.pad(ratios[..., 4:8] / ratios[..., 8:12], (0, 1), value=1.0)  # ca sa cb sb 1
 
-        # Linear aerodynamics: (-D, Y, -L, l, m, n) in N and N m, wind/body axes.
+        # Linear aerodynamics: loads (-D, Y, -L, l, m, n) in N and N m, wind/body axes.
         floor = speeds[..., 0:1].clamp_min(self.geometry["min_airspeed_mps"])
-        rates_hat = omega * k["half_ref_length"] / floor  # p b/2V, q c/2V, r b/2V
-        head = torch.cat((angles, paths, rates_hat), dim=-1)
+        head = torch.cat((angles, paths, omega / floor), dim=-1)
         coeffs = F.linear(torch.cat((head, head.abs()), dim=-1), k["aero_weight"],
                           k["aero_bias"])
         if self.density_follows_pos_d:
@@ -445,22 +452,23 @@ class C172Prior(nn.Module):
             loads = coeffs * (floor * floor * rho)
         else:
             loads = coeffs * (floor * floor)
-        force_a = (tw2b * loads[..., None, 0:3]).sum(-1)  # Tw2b @ (-D, Y, -L)
+        # Tw2b(alpha, beta) @ (-D, Y, -L) enters the last product as the terms T_ij L_j.
+        factors = torch.cat((trig, loads), dim=-1).index_select(-1, k["tw2b_index"])
+        n = len(_TW2B_TERMS)
+        tw2b_loads = factors[..., 0:n] * factors[..., n : 2 * n] * factors[..., 2 * n :]
 
-        # m (v_dot + w x v) = F + m g and J w_dot = M - w x J w, with the propeller.
+        # m (v_dot + w x v) = F + m g, J w_dot = M - w x J w, the propeller, kinematics.
         throttle = cmd[..., 3:4]
-        inputs = [force_a, loads, torch.linalg.cross(omega, uvw, dim=-1),
+        inputs = [tw2b_loads, loads, torch.linalg.cross(omega, uvw, dim=-1),
                   torch.linalg.cross(omega, F.linear(omega, k["inertia"]), dim=-1),
-                  mats[..., 0, 2, :]]
+                  mats.view(*batch, 18), kin]
         if self.density_follows_pos_d:
             ratio = rho / self.thrust_reference_density_kgm3
             tail = torch.cat((speeds, throttle, throttle * throttle, torch.ones_like(throttle)),
                              dim=-1) * ratio
-            accel = F.linear(torch.cat((*inputs, tail), dim=-1), k["eom_full"])
-        else:
-            accel = F.linear(torch.cat((*inputs, speeds, throttle, throttle * throttle), dim=-1),
-                             k["eom"], k["eom_bias"])
-        return torch.cat((accel, kin[..., 3:6], kin[..., 0:3]), dim=-1)  # E w, R v
+            return F.linear(torch.cat((*inputs, tail), dim=-1), k["eom_full"])
+        return F.linear(torch.cat((*inputs, speeds, throttle, throttle * throttle), dim=-1),
+                        k["eom"], k["eom_bias"])
 
 
 def _aero_tables() -> tuple[list[list[int]], list[list[float]]]:
@@ -495,15 +503,23 @@ def _aero_tables() -> tuple[list[list[int]], list[list[float]]]:
     return index, scale
 
 
-_EOM_INPUTS = 23
 _AERO_INDEX, _AERO_SCALE = _aero_tables()
 _THRUST_INDEX = [COEFFICIENT_NAMES.index(n) for n in THRUST_COEFFICIENTS]
-# Tw2b = [[ca cb, -ca sb, -sa], [sb, cb, 0], [sa cb, -sa sb, ca]] from the basis
-# (ca, cb, 1, sa, sb, 0), each entry sign * first * second.
-_TW2B_TERMS = ((0, 1, 1.0), (0, 4, -1.0), (3, 2, -1.0), (4, 2, 1.0), (1, 2, 1.0), (5, 2, 1.0),
-               (3, 1, 1.0), (3, 4, 1.0), (0, 2, 1.0))
-_TW2B_INDEX = [a for a, _, _ in _TW2B_TERMS] + [b for _, b, _ in _TW2B_TERMS]
-_TW2B_SIGN = [s for _, _, s in _TW2B_TERMS]
+# Of (u, v, w, V, V_uw, V_eps): atan2 numerators (w, v) and denominators (u, V_uw), then
+# ratios giving cos alpha = u/V_uw, sin alpha = w/V_uw, cos beta = V_uw/V_eps, sin beta = v/V_eps.
+_ANGLE_INDEX = (2, 1, 0, 4, 0, 2, 4, 1, 4, 4, 5, 5)
+# Tw2b = [[ca cb, -ca sb, -sa], [sb, cb, 0], [sa cb, -sa sb, ca]] as (row, column, first,
+# second factor, sign), factors indexing (ca, sa, cb, sb, 1); the zero entry is left out.
+_TW2B_TERMS = ((0, 0, 0, 2, 1.0), (0, 1, 0, 3, -1.0), (0, 2, 1, 4, -1.0),
+               (1, 0, 3, 4, 1.0), (1, 1, 2, 4, 1.0),
+               (2, 0, 1, 2, 1.0), (2, 1, 1, 3, 1.0), (2, 2, 0, 4, 1.0))
+_TW2B_INDEX = ([t[2] for t in _TW2B_TERMS] + [t[3] for t in _TW2B_TERMS]
+               + [5 + t[1] for t in _TW2B_TERMS])  # third factor: the load L_j
+#: Columns of the last product's input (``forward``): the eight Tw2b_ij L_j, the six loads,
+#: w x v, w x Jw, both attitude matrices flattened (R, E), (R uvw, E omega),
+#: (V, V_uw, V_eps), throttle, throttle^2 and, with a varying density, 1.
+_EOM_COLUMNS = {"tw2b_loads": 0, "loads": 8, "w_x_v": 14, "w_x_jw": 17, "attitude": 20,
+                "kin": 38, "speeds": 44, "throttle": 47, "one": 49}
 
 
 def _pair(values: Sequence[float], name: str) -> tuple[float, float]:
