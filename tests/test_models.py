@@ -114,3 +114,34 @@ def test_statistics_come_from_training_episodes_only(tiny_root: Path) -> None:
 def test_make_datamodule_serves_the_longest_stage_horizon(cfg) -> None:
     dm = make_datamodule(cfg("experiment=E2"), horizon=8)
     assert dm.horizon == 8 and dm.history == 50
+
+
+def _rotate(x: torch.Tensor, wind: torch.Tensor, a: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Turn a whole scenario by `a` about the down axis: headings, positions and wind."""
+    import math
+
+    c, s = math.cos(a), math.sin(a)
+    x = x.clone()
+    n, e = x[..., 9].clone(), x[..., 10].clone()
+    x[..., 9], x[..., 10] = c * n - s * e, s * n + c * e
+    x[..., 8] = x[..., 8] + a
+    w = wind.clone()
+    w[..., 0], w[..., 1] = c * wind[..., 0] - s * wind[..., 1], s * wind[..., 0] + c * wind[..., 1]
+    return x, w
+
+
+@pytest.mark.parametrize("experiment", ["E2", "E3", "E6"])
+def test_predictions_turn_with_the_scenario(cfg, tiny_batch, experiment: str) -> None:
+    """SPEC §2: no network sees the absolute heading; a turned scenario gives a turned answer."""
+    batch, stats = tiny_batch
+    torch.manual_seed(0)
+    module = build(cfg(f"experiment={experiment}").model)
+    module.net.norm.set(stats)
+    torch.nn.init.normal_(module.net.head.net[-1].weight, std=0.05)  # a non-trivial output
+    H = batch.history
+    with torch.no_grad():
+        ref = module.net(batch.states, batch.controls[:, :H], batch.wind[:, :H]).mean
+        states, wind = _rotate(batch.states, batch.wind[:, :H], 1.1)
+        turned = module.net(states, batch.controls[:, :H], wind).mean
+    expected, _ = _rotate(ref, batch.wind[:, 0], 1.1)
+    torch.testing.assert_close(turned.double(), expected.double(), rtol=1e-4, atol=2e-3)

@@ -1,14 +1,22 @@
-"""Per-channel statistics fitted on the training episodes (SPEC §2).
+"""The heading frame and the per-channel statistics fitted on the training episodes (SPEC §2).
 
-Three sets, all from the training episodes only, and saved with every checkpoint:
+Heading frame: dynamics are invariant to where the aircraft is and which way it points in
+still air, so a network sees position and heading only relative to the current sample k,
+and horizontal vectors (position offsets, wind, position increments) rotated by -psi_k
+about the down axis: "north" becomes "ahead" and "east" becomes "right". The wind still
+carries its full information (its direction relative to the aircraft); the absolute heading
+never reaches a network.
+
+Statistics, all from the training episodes only, saved with every checkpoint:
 
 - ``state``: z-score of the clean states. Metrics called "normalised" divide errors by
   ``state_std`` (the paper's one-step RMSE).
-- ``input``: z-score of the network inputs per history sample: states with position and
-  heading taken relative to the current sample (never absolute), controls and wind.
-- ``delta``: the standard deviation of one-step increments x_{k+1} - x_k per state. Networks
-  output increments (or derivative residuals) in these units, and the training losses weigh
-  errors by them, so every state matters to the optimiser whatever its range.
+- ``input``: z-score of the network inputs per history sample, in the heading frame
+  (states, controls, wind).
+- ``delta``: mean and standard deviation of the one-step increments x_{k+1} - x_k per state
+  (position increments in the heading frame). Networks output increments (or derivative
+  residuals) in these units, and the one-step losses weigh errors by ``delta_std``, so every
+  state matters to the optimiser whatever its range.
 """
 
 from __future__ import annotations
@@ -20,22 +28,59 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ustar.channels import PSI_INDEX, STATE_DIM
 from ustar.data.episodes import Episode
+from ustar.types import PSI_INDEX, STATE_DIM
 
-#: States that enter a network relative to the current sample (heading and position).
+#: States taken relative to the current sample (heading and position).
 RELATIVE_STATES: tuple[int, ...] = (PSI_INDEX, 9, 10, 11)
+NORTH, EAST = 9, 10
 
 
-def relative_history(states: Tensor) -> Tensor:
-    """Heading and position relative to the last (current) sample of the history.
+def rotate_ne(north: Tensor, east: Tensor, psi: Tensor, inverse: bool = False) -> tuple[
+        Tensor, Tensor]:
+    """Rotate horizontal NED components into the heading frame (ahead, right) of `psi`.
 
-    Shapes: states (..., H, 12) -> (..., H, 12)
+    ``inverse=True`` maps heading-frame components back to (north, east).
     """
-    rel = states.clone()
-    idx = list(RELATIVE_STATES)
-    rel[..., idx] = states[..., idx] - states[..., -1:, idx]
-    return rel
+    c, s = torch.cos(psi), torch.sin(psi)
+    if inverse:
+        return c * north - s * east, s * north + c * east
+    return c * north + s * east, -s * north + c * east
+
+
+def _with_ne(x: Tensor, north: Tensor, east: Tensor, at: int) -> Tensor:
+    """`x` with channels at, at+1 replaced (out of place: autograd-safe)."""
+    return torch.cat([x[..., :at], north[..., None], east[..., None], x[..., at + 2:]], dim=-1)
+
+
+def heading_frame(states: Tensor, wind: Tensor) -> tuple[Tensor, Tensor]:
+    """States and wind of a history in the heading frame of its last (current) sample.
+
+    Shapes: states (..., H, 12), wind (..., H, 3) -> the same shapes.
+    """
+    offset = torch.zeros_like(states[..., -1:, :])
+    offset[..., list(RELATIVE_STATES)] = states[..., -1:, list(RELATIVE_STATES)]
+    rel = states - offset
+    psi = states[..., -1:, PSI_INDEX]
+    rel = _with_ne(rel, *rotate_ne(rel[..., NORTH], rel[..., EAST], psi), at=NORTH)
+    return rel, _with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
+
+
+def heading_frame_increment(current: Tensor, nxt: Tensor) -> Tensor:
+    """x_{k+1} - x_k with the position increment in the heading frame of x_k.
+
+    Shapes: current, nxt (..., 12) -> (..., 12).
+    """
+    delta = nxt - current
+    psi = current[..., PSI_INDEX]
+    return _with_ne(delta, *rotate_ne(delta[..., NORTH], delta[..., EAST], psi), at=NORTH)
+
+
+def apply_increment(current: Tensor, delta: Tensor) -> Tensor:
+    """Inverse of `heading_frame_increment`: x_k + the increment rotated back to NED."""
+    psi = current[..., PSI_INDEX]
+    ned = rotate_ne(delta[..., NORTH], delta[..., EAST], psi, inverse=True)
+    return current + _with_ne(delta, *ned, at=NORTH)
 
 
 @dataclass
@@ -46,6 +91,7 @@ class Statistics:
     state_std: Tensor  # (12,)
     input_mean: Tensor  # (19,)
     input_std: Tensor  # (19,)
+    delta_mean: Tensor  # (12,)
     delta_std: Tensor  # (12,)
 
     def to_dict(self) -> dict[str, list[float]]:
@@ -59,26 +105,27 @@ def fit_statistics(episodes: Sequence[Episode], history: int, stride: int = 10,
 
     Args:
         episodes: the training episodes.
-        history: H, for the relative-input statistics.
+        history: H, for the heading-frame input statistics.
         stride: use every `stride`-th window for the input statistics (exact enough, cheap).
         min_std: floor on every standard deviation (a constant channel must not divide by 0).
     """
     states = np.concatenate([e.states for e in episodes])
-    deltas = np.concatenate([np.diff(e.states, axis=0) for e in episodes])
-    rel_parts = []
+    deltas, inputs = [], []
     for e in episodes:
         x = torch.from_numpy(e.states)
+        deltas.append(heading_frame_increment(x[:-1], x[1:]).numpy())
         ends = range(history - 1, e.length, stride)
-        windows = torch.stack([x[k - history + 1: k + 1] for k in ends])  # (n, H, 12)
-        rel_parts.append(relative_history(windows).reshape(-1, STATE_DIM).numpy())
-    rel = np.concatenate(rel_parts)
-    # controls and wind carry no frame dependence: plain statistics over all samples
-    cw = np.concatenate([np.concatenate([e.controls, e.wind], axis=1) for e in episodes])
-    input_mean = np.concatenate([rel.mean(0), cw.mean(0)])
-    input_std = np.concatenate([rel.std(0), cw.std(0)])
+        s = torch.stack([x[k - history + 1: k + 1] for k in ends])  # (n, H, 12)
+        w = torch.stack([torch.from_numpy(e.wind[k - history + 1: k + 1]) for k in ends])
+        c = torch.stack([torch.from_numpy(e.controls[k - history + 1: k + 1]) for k in ends])
+        rel, wind = heading_frame(s, w)
+        inputs.append(torch.cat([rel, c, wind], dim=-1).reshape(-1, rel.shape[-1] + 7).numpy())
+    d = np.concatenate(deltas)
+    x_in = np.concatenate(inputs)
+    assert x_in.shape[1] == STATE_DIM + 7
 
     def t(a: np.ndarray, floor: bool = False) -> Tensor:
         return torch.from_numpy(np.maximum(a, min_std) if floor else a).float()
 
-    return Statistics(t(states.mean(0)), t(states.std(0), True), t(input_mean),
-                      t(input_std, True), t(deltas.std(0), True))
+    return Statistics(t(states.mean(0)), t(states.std(0), True), t(x_in.mean(0)),
+                      t(x_in.std(0), True), t(d.mean(0)), t(d.std(0), True))

@@ -28,7 +28,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ustar.data.normalization import Statistics, relative_history
+from ustar.data.normalization import Statistics, apply_increment, heading_frame
 from ustar.nn.encoders import make_encoder
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
@@ -45,6 +45,7 @@ class Normalizer(nn.Module):
     state_std: Tensor
     input_mean: Tensor
     input_std: Tensor
+    delta_mean: Tensor
     delta_std: Tensor
     fitted: Tensor
 
@@ -54,6 +55,7 @@ class Normalizer(nn.Module):
         self.register_buffer("state_std", torch.ones(STATE_DIM))
         self.register_buffer("input_mean", torch.zeros(INPUT_DIM))
         self.register_buffer("input_std", torch.ones(INPUT_DIM))
+        self.register_buffer("delta_mean", torch.zeros(STATE_DIM))
         self.register_buffer("delta_std", torch.ones(STATE_DIM))
         self.register_buffer("fitted", torch.tensor(False))
 
@@ -66,7 +68,7 @@ class Normalizer(nn.Module):
     def statistics(self) -> Statistics:
         """The statistics held."""
         return Statistics(self.state_mean, self.state_std, self.input_mean, self.input_std,
-                          self.delta_std)
+                          self.delta_mean, self.delta_std)
 
 
 class NextStatePredictor(nn.Module):
@@ -133,11 +135,12 @@ class NextStatePredictor(nn.Module):
         return None if self.log_lambda is None else self.log_lambda.exp()
 
     def features(self, states: Tensor, controls: Tensor, wind: Tensor) -> Tensor:
-        """Normalised network input per history sample: relative states, controls, wind.
+        """Normalised network input per history sample, in the heading frame (SPEC §2).
 
         Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> (B, H, 19)
         """
-        x = torch.cat([relative_history(states), controls, wind], dim=-1)
+        rel, wind_h = heading_frame(states, wind)
+        x = torch.cat([rel, controls, wind_h], dim=-1)
         return (x - self.norm.input_mean) / self.norm.input_std
 
     def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
@@ -150,9 +153,10 @@ class NextStatePredictor(nn.Module):
         feats = None
         if self.encoder is not None:
             feats = self.encoder(self.features(states, controls, wind))
-        if self.physics is None:  # data-driven: increments of all 12 states
+        if self.physics is None:  # data-driven: increments of all 12 states, heading frame
             assert self.head is not None and feats is not None
-            mean = x + self.head(feats) * self.norm.delta_std
+            delta = self.norm.delta_mean + self.head(feats) * self.norm.delta_std
+            mean = apply_increment(x, delta)
         else:
             d = x[:, :DYNAMIC_DIM]
             F = (rk4_step(self.physics, x, c, w, self.dt)[:, :DYNAMIC_DIM] - d) / self.dt
