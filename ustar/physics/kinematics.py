@@ -75,10 +75,12 @@ def _gather_plan(which: tuple[str, ...], x: Tensor) -> tuple[Tensor, Tensor]:
     return plan
 
 
-def _basis(euler: Tensor) -> Tensor:
-    """(cos, sin of (phi, theta, psi, 0), 1/cos theta): shape (..., 9)."""
+def _basis(euler: Tensor, with_ict: bool) -> Tensor:
+    """(cos, sin of (phi, theta, psi, 0)[, 1/cos theta]): shape (..., 8 or 9)."""
     angles = F.pad(euler, (0, 1))  # the padded 0 gives the basis its exact 1 and 0
     cos = torch.cos(angles)
+    if not with_ict:
+        return torch.cat((cos, torch.sin(angles)), dim=-1)
     return torch.cat((cos, torch.sin(angles), cos[..., 1:2].reciprocal()), dim=-1)
 
 
@@ -98,7 +100,7 @@ def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
     """
     n = 9 * len(which)
     index, sign = _gather_plan(which, euler)
-    factors = _basis(euler).index_select(-1, index)
+    factors = _basis(euler, "E" in which).index_select(-1, index)
     terms = factors[..., : 2 * n] * factors[..., 2 * n : 4 * n] * factors[..., 4 * n :]
     entries = torch.addcmul(terms[..., :n], terms[..., n:], sign)
     return entries.view(*euler.shape[:-1], len(which), 3, 3)
@@ -195,14 +197,14 @@ def kinematic_step(
     mats0 = attitude_matrices(euler0, ("R", "E"))  # (..., 2, 3, 3)
     vec0 = state[..., 0:6].unflatten(-1, (2, 3)).unsqueeze(-1)  # (uvw, pqr)
     vel0, rate0 = (mats0 @ vec0).squeeze(-1).unbind(-2)
-    predictor = euler0 + dt * rate0
+    predictor = torch.add(euler0, rate0, alpha=dt)
     if attitude_scheme == "euler":
         euler1 = predictor
     else:
         rate1 = euler_rates(predictor, next_dynamic[..., 3:6])
-        euler1 = euler0 + 0.5 * dt * (rate0 + rate1)
+        euler1 = torch.add(euler0, rate0 + rate1, alpha=0.5 * dt)
     vel1 = ned_velocity(euler1, next_dynamic[..., 0:3])
-    pos1 = pos0 + 0.5 * dt * (vel0 + vel1)
+    pos1 = torch.add(pos0, vel0 + vel1, alpha=0.5 * dt)
     return torch.cat((next_dynamic, euler1, pos1), dim=-1)
 
 
