@@ -785,6 +785,18 @@ def test_fast_path_follows_changed_buffers_and_coefficients() -> None:
     assert double.dtype == F64
     _assert_same(double, ReferencePrior(_cfg_plain(), F64)(x.double(), c.double(), w.double()),
                  1e-10)
+    # trainable: an optimiser step (in place, under no_grad) shows in the next no-grad call;
+    # matrices cached in inference mode never leak into autograd
+    learn = _build(trainable=True)
+    with torch.inference_mode():
+        learn(x, c, w)
+    learn(x, c, w).square().sum().backward()
+    torch.optim.SGD(learn.parameters(), lr=1e-6).step()
+    with torch.no_grad():
+        moved = ReferencePrior(_cfg_plain(), torch.float32,
+                               coefficients=learn.coefficients.detach().clone())(x, c, w)
+        _assert_same(learn(x, c, w), moved, 1e-6)
+        assert not torch.equal(learn(x, c, w), before)
 
 
 def test_forward_agrees_with_forces_moments_breakdown(prior: C172Prior) -> None:

@@ -55,12 +55,15 @@ _MATRICES = {
     "RT": tuple(_ROTATION[3 * j + i] for i in range(3) for j in range(3)),  # transpose
     "E": _EULER_RATES,
 }
-_GATHER_CACHE: dict[tuple[tuple[str, ...], torch.device, torch.dtype], tuple[Tensor, Tensor]] = {}
+_GATHER_CACHE: dict[tuple, tuple[Tensor, Tensor]] = {}
 
 
 def _gather_plan(which: tuple[str, ...], x: Tensor) -> tuple[Tensor, Tensor]:
-    """Basis positions (factor 3, term 2, entry 9 n) and second-term signs for `which`."""
-    key = (which, x.device, x.dtype)
+    """Basis positions (factor 3, term 2, entry 9 n) and second-term signs for `which`.
+
+    Cached per device and dtype, and apart for inference mode (whose tensors autograd
+    refuses)."""
+    key = (which, x.device, x.dtype, torch.is_inference_mode_enabled())
     plan = _GATHER_CACHE.get(key)
     if plan is None:
         entries = [e for name in which for e in _MATRICES[name]]
