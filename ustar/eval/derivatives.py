@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ustar.types import PSI_INDEX
+from ustar.channels import PSI_INDEX
 
 ArrayT = TypeVar("ArrayT", np.ndarray, Tensor)
 

@@ -25,8 +25,8 @@ import math
 
 import numpy as np
 
+from ustar.channels import STATE_NAMES
 from ustar.eval.derivatives import finite_difference
-from ustar.types import STATE_NAMES
 
 __all__ = ["maneuver_score", "segment_totals", "segments"]
 
