@@ -53,7 +53,7 @@ def plain_loop(module: DynamicsModule, batches: list, clip: float) -> float:
     for batch in loader_of(batches):
         out = rollout(module.net, batch.states, batch.controls, batch.wind, module.horizon)
         loss = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
-                               module.loss_weights, norm.state_std, norm.delta_std,
+                               module.loss_weights, norm.delta_std,
                                module.net.dt)["total"]
         opt.zero_grad(set_to_none=True)
         loss.backward()

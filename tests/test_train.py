@@ -153,7 +153,8 @@ def test_one_batch_overfits(cfg, tiny_root) -> None:
 
     def loss() -> torch.Tensor:
         pred = module.predict_window(batch)
-        return losses.mse(pred.mean, batch.future[:, 0], module.net.norm.delta_std)
+        return losses.mse(pred.mean, batch.future[:, 0], module.net.norm.delta_std,
+                          batch.states[:, -1])
 
     start = float(loss())
     for _ in range(100):
@@ -180,7 +181,8 @@ def test_rollout_training_reduces_the_multistep_loss(cfg, tiny_root) -> None:
 
     def loss() -> torch.Tensor:
         out = rollout(module.net, batch.states, batch.controls, batch.wind, 8)
-        return losses.mse(out["mean"], batch.future, norm.state_std)
+        return losses.weighted(out["mean"], None, batch.states[:, -1], batch.future,
+                               {"rollout": 1.0}, norm.delta_std, module.net.dt)["total"]
 
     start = float(loss())
     for _ in range(25):

@@ -144,10 +144,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         ckpt = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
         timing["train_s"] = time.perf_counter() - start
-        best = Path(cfg.paths.output_dir) / "checkpoints" / "best.ckpt"
-        if best.is_file():  # evaluate the best validation epoch, like the checkpoint monitor
-            state = torch.load(best, map_location="cpu", weights_only=True)
-            module.load_state_dict(state["state_dict"])
+        # the model after its whole schedule is what is tested and evaluated (a one-step
+        # "best" epoch would discard rollout and uncertainty stages); best.ckpt stays for users
     else:  # untrained variants still get a loadable checkpoint for eval.py
         trainer.strategy.connect(module)
         trainer.save_checkpoint(out / "checkpoints" / "last.ckpt", weights_only=True)

@@ -118,8 +118,11 @@ class StageSchedule(L.Callback):
             raise ValueError(f"the stage schedule runs {self.total_epochs} epochs but "
                              f"trainer.max_epochs={trainer.max_epochs}; make them agree")
 
-    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        """Apply the stage of the (possibly resumed) start epoch before the sanity check."""
+    def on_sanity_check_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Apply the stage of the (possibly resumed) start epoch before the sanity check.
+
+        Runs after a checkpoint's training state is restored, so current_epoch is right.
+        """
         assert isinstance(pl_module, DynamicsModule)
         self.apply(pl_module, trainer.current_epoch)
 

@@ -48,7 +48,7 @@ def rotate_ne(north: Tensor, east: Tensor, psi: Tensor, inverse: bool = False) -
     return c * north + s * east, -s * north + c * east
 
 
-def _with_ne(x: Tensor, north: Tensor, east: Tensor, at: int) -> Tensor:
+def with_ne(x: Tensor, north: Tensor, east: Tensor, at: int) -> Tensor:
     """`x` with channels at, at+1 replaced (out of place: autograd-safe)."""
     return torch.cat([x[..., :at], north[..., None], east[..., None], x[..., at + 2:]], dim=-1)
 
@@ -62,8 +62,8 @@ def heading_frame(states: Tensor, wind: Tensor) -> tuple[Tensor, Tensor]:
     offset[..., list(RELATIVE_STATES)] = states[..., -1:, list(RELATIVE_STATES)]
     rel = states - offset
     psi = states[..., -1:, PSI_INDEX]
-    rel = _with_ne(rel, *rotate_ne(rel[..., NORTH], rel[..., EAST], psi), at=NORTH)
-    return rel, _with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
+    rel = with_ne(rel, *rotate_ne(rel[..., NORTH], rel[..., EAST], psi), at=NORTH)
+    return rel, with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
 
 
 def heading_frame_increment(current: Tensor, nxt: Tensor) -> Tensor:
@@ -73,14 +73,26 @@ def heading_frame_increment(current: Tensor, nxt: Tensor) -> Tensor:
     """
     delta = nxt - current
     psi = current[..., PSI_INDEX]
-    return _with_ne(delta, *rotate_ne(delta[..., NORTH], delta[..., EAST], psi), at=NORTH)
+    return with_ne(delta, *rotate_ne(delta[..., NORTH], delta[..., EAST], psi), at=NORTH)
 
 
 def apply_increment(current: Tensor, delta: Tensor) -> Tensor:
     """Inverse of `heading_frame_increment`: x_k + the increment rotated back to NED."""
     psi = current[..., PSI_INDEX]
     ned = rotate_ne(delta[..., NORTH], delta[..., EAST], psi, inverse=True)
-    return current + _with_ne(delta, *ned, at=NORTH)
+    return current + with_ne(delta, *ned, at=NORTH)
+
+
+def ned_marginal_std(std: Tensor, psi: Tensor) -> Tensor:
+    """Per-channel std with the horizontal position std turned from heading frame to NED.
+
+    For independent ahead/right errors (sd a, r) the north and east marginals have
+    var_n = c^2 a^2 + s^2 r^2 and var_e = s^2 a^2 + c^2 r^2 (exact marginals).
+    Shapes: std (..., 12), psi (...,) -> (..., 12).
+    """
+    c2, s2 = torch.cos(psi) ** 2, torch.sin(psi) ** 2
+    a2, r2 = std[..., NORTH] ** 2, std[..., EAST] ** 2
+    return with_ne(std, torch.sqrt(c2 * a2 + s2 * r2), torch.sqrt(s2 * a2 + c2 * r2), at=NORTH)
 
 
 @dataclass

@@ -270,15 +270,18 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         inst = np.sqrt(sq)
         cum = np.sqrt(np.nancumsum(sq) / np.cumsum(np.isfinite(sq)).clip(min=1))
         pos_inst = _nan_rmse(np.stack([pad(a) for a in pos_err]), axis=(0, 2))
+        alive = np.isfinite(zr).all(axis=2).sum(axis=0)  # episodes scored at each step
     for j in range(n_max):
         horizons.append({"subset": name, "step": j + 1, "t_s": (j + 1) * dt,
                          "rmse": float(inst[j]), "rmse_cum": float(cum[j]),
-                         "pos_err_m": float(pos_inst[j])})
+                         "pos_err_m": float(pos_inst[j]), "episodes": int(alive[j])})
     for h, n in zip(settings["horizons_s"], horizon_steps):
         if n <= n_max:
             key = f"{float(h):g}s"
             m[f"{p}rollout_err@{key}"] = float(inst[n - 1])
             m[f"{p}rollout_rmse@{key}"] = float(cum[n - 1])
+            # rollout metrics pool the episodes not diverged by then: say how many
+            m[f"{p}rollout_episodes@{key}"] = float(alive[n - 1])
     fast_rmse = [r["fast_state_rmse"] for r in segment_rows if math.isfinite(r["fast_state_rmse"])]
     m[f"{p}maneuver_segments"] = float(len(segment_rows))
     m[f"{p}maneuver_samples"] = float(sum(r["samples"] for r in segment_rows))

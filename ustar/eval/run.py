@@ -34,18 +34,22 @@ class RunError(RuntimeError):
 
 
 def load_run(run_dir: str | Path) -> tuple[DictConfig, DynamicsModule, Path]:
-    """A run's resolved config and its model (best checkpoint, else last), weights only."""
+    """A run's resolved config and its final model (last checkpoint, else best), weights only.
+
+    The final model is the one the whole stage schedule produced (SPEC §3.1); the best
+    one-step epoch may predate the rollout and uncertainty stages.
+    """
     run_dir = Path(run_dir)
     config = run_dir / "config.yaml"
     if not config.is_file():
         raise RunError(f"{run_dir}: no config.yaml; run= must be a folder written by "
                        "`python train.py` (outputs/runs/<name>/<time>/)")
-    for name in ("best.ckpt", "last.ckpt"):
+    for name in ("last.ckpt", "best.ckpt"):
         ckpt = run_dir / "checkpoints" / name
         if ckpt.is_file():
             break
     else:
-        raise RunError(f"{run_dir}: no checkpoints/best.ckpt or last.ckpt; train it first")
+        raise RunError(f"{run_dir}: no checkpoints/last.ckpt or best.ckpt; train it first")
     cfg = OmegaConf.load(config)
     assert isinstance(cfg, DictConfig)
     module = DynamicsModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)

@@ -66,7 +66,7 @@ class DynamicsModule(L.LightningModule):
         out = rollout(self.net, batch.states, batch.controls, batch.wind, steps)
         norm = self.net.norm
         terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
-                                self.loss_weights, norm.state_std, norm.delta_std,
+                                self.loss_weights, norm.delta_std,
                                 self.net.dt)
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()},
                       batch_size=batch.size, prog_bar=False)
@@ -83,7 +83,8 @@ class DynamicsModule(L.LightningModule):
         z_target = (target - norm.state_mean) / norm.state_std
         z_std = None if pred.std is None else pred.std / norm.state_std
         metrics.update(preds=z_mean, std=z_std, target=z_target)
-        self.log(f"{prefix}/loss", losses.mse(pred.mean, target, norm.delta_std),
+        self.log(f"{prefix}/loss", losses.mse(pred.mean, target, norm.delta_std,
+                                                batch.states[:, -1]),
                  batch_size=batch.size, prog_bar=prefix == "val")
         if "gate" in pred.extras:
             gate = pred.extras["gate"].mean(0)

@@ -1,9 +1,13 @@
 """Training losses (SPEC §3, §3.1). Errors are divided by per-state scales first.
 
+Horizontal position errors are taken in the heading frame of the window's current sample
+(ahead, right), like the increments the scales were fitted on, so no loss depends on which
+way the aircraft points (SPEC §2).
+
 - one-step terms (``mse``, ``nll``) use the one-step increment scale ``delta_std``: every
   state's next-step error then counts alike, whatever its range;
-- the ``rollout`` term uses the state z-score scale ``state_std``, the unit of the reported
-  rollout metrics, since multi-step errors grow far beyond one increment;
+- the ``rollout`` term divides the error at step j by ``j * delta_std`` (the first-order
+  spread of j-step motion), so every state and every step of the rollout counts comparably;
 - ``deriv`` (derivative consistency) compares the finite-difference time derivative of the
   predicted sequence [x_k, x^_{k+1}, ..., x^_{k+K}] with that of the clean sequence, using
   the evaluation's operator, in units of ``delta_std / dt``.
@@ -16,14 +20,30 @@ import math
 import torch
 from torch import Tensor
 
+from ustar.data.normalization import EAST, NORTH, rotate_ne, with_ne
 from ustar.eval.derivatives import finite_difference
+from ustar.types import PSI_INDEX
 
 TERMS = ("mse", "rollout", "nll", "deriv")
 
 
-def mse(pred: Tensor, target: Tensor, scale: Tensor) -> Tensor:
-    """Mean squared scaled error. Shapes: pred, target (..., 12); scale (12,)."""
-    return (((pred - target) / scale) ** 2).mean()
+def heading_error(pred: Tensor, target: Tensor, current: Tensor) -> Tensor:
+    """pred - target with the horizontal position error in the heading frame of `current`.
+
+    Shapes: pred, target (B, ..., 12); current (B, 12).
+    """
+    err = pred - target
+    psi = current[:, PSI_INDEX].reshape(-1, *([1] * (err.dim() - 2)))
+    return with_ne(err, *rotate_ne(err[..., NORTH], err[..., EAST], psi), at=NORTH)
+
+
+def mse(pred: Tensor, target: Tensor, scale: Tensor, current: Tensor | None = None) -> Tensor:
+    """Mean squared scaled error (heading-frame position error when `current` is given).
+
+    Shapes: pred, target (B, ..., 12); scale (..., 12) broadcastable; current (B, 12).
+    """
+    err = pred - target if current is None else heading_error(pred, target, current)
+    return ((err / scale) ** 2).mean()
 
 
 def gaussian_nll(mean: Tensor, std: Tensor, target: Tensor, scale: Tensor) -> Tensor:
@@ -43,12 +63,11 @@ def derivative_consistency(current: Tensor, pred: Tensor, target: Tensor, dt: fl
     seq_true = torch.cat([current[:, None], target], dim=1)
     d_pred = finite_difference(seq_pred, dt, axis=1)
     d_true = finite_difference(seq_true, dt, axis=1)
-    return mse(d_pred, d_true, scale / dt)
+    return mse(d_pred, d_true, scale / dt, current)
 
 
 def weighted(mean: Tensor, std: Tensor | None, current: Tensor, future: Tensor,
-             weights: dict[str, float], state_std: Tensor, delta_std: Tensor,
-             dt: float) -> dict[str, Tensor]:
+             weights: dict[str, float], delta_std: Tensor, dt: float) -> dict[str, Tensor]:
     """Every term with a non-zero weight, and their weighted sum ``total``.
 
     Shapes: mean, std (B, K, 12) predicted over K steps; current (B, 12); future (B, K, 12).
@@ -58,9 +77,11 @@ def weighted(mean: Tensor, std: Tensor | None, current: Tensor, future: Tensor,
         raise ValueError(f"unknown loss terms {sorted(unknown)}; known: {TERMS}")
     terms: dict[str, Tensor] = {}
     if weights.get("mse", 0.0):
-        terms["mse"] = mse(mean[:, 0], future[:, 0], delta_std)
+        terms["mse"] = mse(mean[:, 0], future[:, 0], delta_std, current)
     if weights.get("rollout", 0.0):
-        terms["rollout"] = mse(mean, future[:, : mean.shape[1]], state_std)
+        steps = torch.arange(1, mean.shape[1] + 1, device=mean.device, dtype=mean.dtype)
+        terms["rollout"] = mse(mean, future[:, : mean.shape[1]],
+                               steps[:, None] * delta_std, current)
     if weights.get("nll", 0.0):
         if std is None:
             raise ValueError("loss term 'nll' needs a model with a variance head "

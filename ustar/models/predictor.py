@@ -28,11 +28,16 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ustar.data.normalization import Statistics, apply_increment, heading_frame
+from ustar.data.normalization import (
+    Statistics,
+    apply_increment,
+    heading_frame,
+    ned_marginal_std,
+)
 from ustar.nn.encoders import make_encoder
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
-from ustar.types import CONTROL_DIM, DYNAMIC_DIM, STATE_DIM, WIND_DIM, Prediction
+from ustar.types import CONTROL_DIM, DYNAMIC_DIM, PSI_INDEX, STATE_DIM, WIND_DIM, Prediction
 from ustar.utils.build import build
 
 INPUT_DIM = STATE_DIM + CONTROL_DIM + WIND_DIM
@@ -82,12 +87,14 @@ class NextStatePredictor(nn.Module):
         gate: gate kwargs (hidden, init_logit), or None for no gate.
         uncertainty: Gaussian head kwargs (hidden, min_std, init_std), or None.
         lambda_init: initial value of the global physics coefficient (gated models).
+        attitude_scheme: how `kinematic_step` integrates the Euler angles ("euler" matches
+            JSBSim's recorded attitude about 200x closer than "heun", docs/physics.md).
     """
 
     def __init__(self, dt: float, physics: dict[str, Any] | None = None,
                  encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
                  gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
-                 lambda_init: float = 1.0) -> None:
+                 lambda_init: float = 1.0, attitude_scheme: str = "euler") -> None:
         super().__init__()
         if physics is None and encoder is None:
             raise ValueError("a predictor needs a physics prior, an encoder, or both")
@@ -95,6 +102,7 @@ class NextStatePredictor(nn.Module):
             raise ValueError("the gate fuses physics with a residual: it needs both "
                              "model.net.physics and model.net.encoder")
         self.dt = float(dt)
+        self.attitude_scheme = attitude_scheme
         self.norm = Normalizer()
         self.physics = build(physics) if physics is not None else None
         self.encoder: nn.Module | None = None
@@ -121,8 +129,18 @@ class NextStatePredictor(nn.Module):
                 raise ValueError("the Gaussian head reads the encoder's features: "
                                  "model.net.uncertainty needs model.net.encoder")
             self.variance = GaussianHead(width, STATE_DIM, **uncertainty)
-        # Stage switches (SPEC §3.1, set by StageSchedule): stage 1 holds gate and lambda at 1.
-        self.gate_fixed = False
+        # Stage switch (SPEC §3.1, set by StageSchedule): stage 1 holds gate and lambda at 1.
+        # A buffer, so a checkpoint saved in that stage predicts the same after loading.
+        self.register_buffer("gate_fixed_flag", torch.tensor(False))
+
+    @property
+    def gate_fixed(self) -> bool:
+        """Whether the gate and lambda are held at 1 (E5 stage 1)."""
+        return bool(self.gate_fixed_flag)
+
+    @gate_fixed.setter
+    def gate_fixed(self, value: bool) -> None:
+        self.gate_fixed_flag.fill_(bool(value))
 
     @property
     def probabilistic(self) -> bool:
@@ -179,9 +197,12 @@ class NextStatePredictor(nn.Module):
                 extras.update(physics=lam * F, residual=g * r, physics_raw=F)
                 if self.gate is not None:
                     extras["gate"] = g
-            mean = kinematic_step(x, d + self.dt * drift, self.dt)
+            mean = kinematic_step(x, d + self.dt * drift, self.dt,
+                                  attitude_scheme=self.attitude_scheme)
         std = None
         if self.variance is not None:
             assert feats is not None
-            std = self.variance(feats) * self.norm.delta_std
+            # the head's position std is in the heading frame, like its scale: report NED
+            std = ned_marginal_std(self.variance(feats) * self.norm.delta_std,
+                                   x[:, PSI_INDEX])
         return Prediction(mean=mean, std=std, extras=extras)
