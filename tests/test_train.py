@@ -225,6 +225,9 @@ def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
     ("schedule.stages.0.epochs=0", "must be >= 1"),
+    ("schedule.stages.0.train=[gate]", "does not have"),
+    ("+schedule.stages.0.loss.nll=1.0", "needs a variance head"),
+    ("+schedule.stages.0.loss.deriv=1.0", "needs horizon >= 2"),
 ])
 def test_config_errors_are_caught_before_training(cfg, override: str, message: str) -> None:
     with pytest.raises(ConfigError, match=message):

@@ -57,6 +57,24 @@ def make_schedule(cfg: DictConfig) -> StageSchedule | None:
         raise ConfigError(str(err)) from err
 
 
+def check_stages_against_model(schedule: StageSchedule, net: DictConfig) -> None:
+    """Every stage must train something that exists and use losses the model supports."""
+    has = {"encoder": net.get("encoder") is not None, "head": net.get("encoder") is not None,
+           "gate": net.get("gate") is not None, "variance": net.get("uncertainty") is not None,
+           "physics": net.get("physics") is not None and bool(net.physics.get("trainable"))}
+    for i, stage in enumerate(schedule.stages):
+        name = f"stage {i + 1} ({stage.get('name')})"
+        missing = [g for g in stage.get("train", ["all"]) if g in has and not has[g]]
+        if missing:
+            raise ConfigError(f"{name} trains {missing}, which this model does not have; "
+                              "remove them from schedule.stages or add the block to the model")
+        if stage["loss"].get("nll") and not has["variance"]:
+            raise ConfigError(f"{name} uses the 'nll' loss, which needs a variance head "
+                              "(model/uncertainty=gaussian)")
+        if stage["loss"].get("deriv") and int(stage.get("horizon", 1)) < 2:
+            raise ConfigError(f"{name} uses the 'deriv' loss, which needs horizon >= 2")
+
+
 def validate(cfg: DictConfig) -> StageSchedule | None:
     """Check everything that would otherwise fail late: raises ConfigError with the fix."""
     encoder = cfg.model.net.get("encoder")
@@ -72,6 +90,8 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
     if init_from is not None:
         checkpoint_file(init_from, "init_from")
     schedule = make_schedule(cfg)
+    if schedule is not None:
+        check_stages_against_model(schedule, cfg.model.net)
     if schedule is not None and schedule.nominal_epochs != int(cfg.trainer.max_epochs):
         raise ConfigError(f"the stages of schedule add up to {schedule.nominal_epochs} epochs "
                           f"but trainer.max_epochs={cfg.trainer.max_epochs}; make them equal")
