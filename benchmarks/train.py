@@ -4,7 +4,9 @@ For E2 and E5, one-step and 8-step rollout training, it times N optimiser steps 
 ``L.Trainer.fit`` (the real DynamicsModule, StageSchedule-free: loss weights and horizon set
 directly) and through a hand-written loop calling the same ``rollout`` + loss functions with
 the same AdamW and gradient clipping. It prints samples per second, the Lightning/plain time
-ratio (target <= 1.15), seconds per full-protocol epoch and peak memory (RSS).
+ratio of the training loop (target <= 1.15) and, beside it, the ratio including Trainer
+set-up and teardown (fixed costs that a short benchmark inflates), seconds per
+full-protocol epoch and peak memory (RSS).
 
     python benchmarks/train.py                 # tiny generated data (seconds to make)
     python benchmarks/train.py --root DIR      # an existing dataset folder
@@ -79,14 +81,26 @@ def loader_of(batches: list) -> DataLoader:
     return DataLoader(BatchList(batches), batch_size=None, collate_fn=identity_collate)
 
 
-def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> float:
+class EpochTimer(L.Callback):
+    """Times the training epoch itself (the per-step loop), not Trainer set-up and teardown."""
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.start = time.perf_counter()
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.seconds = time.perf_counter() - self.start
+
+
+def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> tuple[float, float]:
+    """Returns (seconds of the training epoch, seconds of the whole fit call)."""
+    timer = EpochTimer()
     trainer = L.Trainer(max_epochs=1, accelerator="cpu", devices=1, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False,
                         enable_model_summary=False, gradient_clip_val=clip,
-                        limit_val_batches=0, num_sanity_val_steps=0)
+                        limit_val_batches=0, num_sanity_val_steps=0, callbacks=[timer])
     start = time.perf_counter()
     trainer.fit(module, train_dataloaders=loader_of(batches))
-    return time.perf_counter() - start
+    return timer.seconds, time.perf_counter() - start
 
 
 def main() -> None:
@@ -118,19 +132,20 @@ def main() -> None:
           f"steps of batch "
           f"{args.batch_size}; torch threads {torch.get_num_threads()}")
     print(f"{'variant':8s} {'horizon':>7s} {'plain samp/s':>13s} {'lightning samp/s':>17s} "
-          f"{'ratio':>6s} {'s/epoch (full)':>15s}")
+          f"{'ratio':>6s} {'with set-up':>12s} {'s/epoch (full)':>15s}")
     for experiment in ("E2", "E5"):
         for horizon in (1, 8):
             torch.manual_seed(0)
             # warm-up both paths once (allocator, threads), then time them back to back
             plain_loop(make_module(experiment, dm, horizon), batches[:2], 1.0)
             t_plain = plain_loop(make_module(experiment, dm, horizon), batches[2:], 1.0)
-            t_light = lightning_loop(make_module(experiment, dm, horizon), batches[2:], 1.0)
+            t_light, t_fit = lightning_loop(make_module(experiment, dm, horizon), batches[2:],
+                                            1.0)
             n = args.steps * args.batch_size
             full_windows = full.subsets.train.count * (samples - dm.history - horizon + 1)
             epoch_s = t_light / args.steps * (full_windows / args.batch_size)
             print(f"{experiment:8s} {horizon:7d} {n / t_plain:13.0f} {n / t_light:17.0f} "
-                  f"{t_light / t_plain:6.3f} {epoch_s:15.1f}")
+                  f"{t_light / t_plain:6.3f} {t_fit / t_plain:12.3f} {epoch_s:15.1f}")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS): {peak_mb:.0f} MB")
 
