@@ -32,6 +32,7 @@ cost:
   repeats: 20
   warmup: 3
   batch_sizes: [1, 256]
+  rollout_steps: 50                 # steps timed for cost/rollout_ms_per_step
 aggregate:                          # python eval.py aggregate=DIR (SPEC §4 "Seeds")
   metrics: [test/one_step_rmse, test/rollout_pos_rmse_m, test/rollout_rmse@20s, test/picp95,
             cost/one_step_ms_b256]

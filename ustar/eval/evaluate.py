@@ -182,10 +182,12 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     counts = [e.length - history for e in episodes]
     bounds = np.cumsum([0, *counts])
     per_ep = lambda a: [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]  # noqa: E731
+    split = {k: per_ep(v) for k, v in pred.items()}  # once, not per episode
+    split["err"] = per_ep(err)
 
     # -- derivative consistency: FD of the one-step sequence vs FD of the clean sequence --
     d_err = []
-    for mean, truth in zip(per_ep(pred["mean"]), per_ep(pred["target"])):
+    for mean, truth in zip(split["mean"], split["target"]):
         d_err.append(state_derivatives(mean, dt) - state_derivatives(truth, dt))
     d_err_all = np.concatenate(d_err)
     for g, idx in STATE_GROUPS.items():
@@ -232,18 +234,18 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
             row.update({f"rmse_{STATE_NAMES[j]}": float(_nan_rmse(e_seg[:, j])) for j in fast})
             segment_rows.append(row)
         one = np.full_like(ep.states, np.nan)
-        one[history:] = per_ep(pred["mean"])[i]
+        one[history:] = split["mean"][i]
         one_std = None
         if "std" in pred:
             one_std = np.full_like(ep.states, np.nan)
-            one_std[history:] = per_ep(pred["std"])[i]
+            one_std[history:] = split["std"][i]
         gate = None
         if "gate" in pred:
             gate = np.full((ep.length, DYNAMIC_DIM), np.nan)
-            gate[history:] = per_ep(pred["gate"])[i]
+            gate[history:] = split["gate"][i]
         ep_row = {
             "subset": name, "episode": ep.id,
-            "one_step_rmse": float(_nan_rmse((per_ep(err)[i]) / state_std)),
+            "one_step_rmse": float(_nan_rmse(split["err"][i] / state_std)),
             "rollout_pos_rmse_m": float(_nan_rmse(pos_err[-1])),
             "rollout_rmse@20s": float(_nan_rmse(zerr[: round(20 / dt)])),
             "diverged_at_s": None if first_bad is None else float(ep.t[first_bad]),
@@ -352,8 +354,8 @@ def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
             return net(b.states, b.controls, b.wind)
 
         out[f"cost/one_step_ms_b{bs}"] = median_ms(forward, reps, warm)
-    steps = 50
-    ep = [e for e in episodes if e.length >= history + steps][: len(episodes)]
+    steps = int(settings["rollout_steps"])
+    ep = [e for e in episodes if e.length >= history + steps]
     states = torch.from_numpy(np.stack([e.states[:history] for e in ep])).float()
     controls = torch.from_numpy(np.stack([e.controls[: history + steps] for e in ep])).float()
     wind = torch.from_numpy(np.stack([e.wind[: history + steps] for e in ep])).float()
