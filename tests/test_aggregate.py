@@ -269,3 +269,30 @@ def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
         find_runs(tmp_path)
     with pytest.raises(ValueError, match="confidence"):
         aggregate(tmp_path, confidence=95)
+
+
+def test_figure12_marks_reference_hatched_variants_and_clear_minima(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import ustar.eval.aggregate as agg
+
+    drawn = {}
+    real_save = agg.save_figure
+
+    def keep(fig, path, **kw):  # records the figure, then saves it
+        drawn[Path(path).name] = fig
+        return real_save(fig, path, **kw)
+
+    monkeypatch.setattr(agg, "save_figure", keep)
+    aggregate(make_multirun(tmp_path), hatched=("E3",), star_margin=0.03)
+    fig = drawn[agg.FIG12_NAME]
+    # panels in order: one-step, rollout position, 20 s, runtime; bars in order E2, E3, E5
+    stars = []
+    for ax in fig.axes:
+        bars = ax.patches
+        assert [b.get_hatch() for b in bars] == [None, "//", None]
+        assert bars[2].get_linewidth() == 1.5 and bars[0].get_linewidth() != 1.5
+        marked = [t for t in ax.texts if t.get_text() == "\u2605"]
+        stars.append(round(marked[0].xy[0]) if marked else None)
+    # seed 42: one-step E5 0.0055 is only 1.8 % below E2 0.0056 -> no star; rollout E5 18.8
+    # vs E3 20.8, 20 s E3 2.64 vs E5 3.546, runtime E5 0.0266 vs E3 0.030 -> starred
+    assert stars == [None, 2, 1, 2]

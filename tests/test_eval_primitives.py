@@ -13,6 +13,7 @@ from ustar.eval.derivatives import finite_difference, state_derivatives, unwrap
 from ustar.eval.maneuver import maneuver_score, segment_totals, segments
 from ustar.eval.stats import (
     best_variant_per_seed,
+    clear_minimum,
     paired_differences,
     seed_summary,
     spearman,
@@ -206,6 +207,17 @@ def test_best_variant_per_seed():
              "E8": {1: 0.2, 2: 0.4}}
     assert best_variant_per_seed(table) == {1: "E5", 2: "E2", 3: "E5"}
     assert best_variant_per_seed(table, lower_is_better=False) == {1: "E2", 2: "E8", 3: "E5"}
+
+
+def test_clear_minimum_needs_the_margin_over_the_runner_up():
+    assert clear_minimum([1.0, 0.96, 2.0], 0.03) == 1  # 4 % below 1.0
+    assert clear_minimum([1.0, 0.98, 2.0], 0.03) is None  # only 2 % below
+    assert clear_minimum([1.0, 0.97, 2.0], 0.03) == 1  # exactly at the margin counts
+    assert clear_minimum([0.5, 0.5], 0.0) == 0  # a tie with margin 0: the first
+    assert clear_minimum([np.nan, 3.0, 1.0, np.inf], 0.03) == 2  # non-finite never compete
+    assert clear_minimum([np.nan, 1.0], 0.03) is None  # nothing to compare against
+    with pytest.raises(ValueError, match="margin"):
+        clear_minimum([1.0, 2.0], 1.5)
 
 
 def test_spearman():

@@ -39,4 +39,6 @@ aggregate:                          # python eval.py aggregate=DIR (SPEC §4 "Se
   reference: E5                     # paired differences against this variant
   confidence: 0.95                  # two-sided Student t intervals
   representative_seed: 42           # Table 9 and Figure 12
+  hatched: [E6, E7, E8]             # Figure 12: operator variants hatched
+  star_margin: 0.03                 # Figure 12: star a minimum >= 3 % below the runner-up
   dpi: 120

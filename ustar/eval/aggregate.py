@@ -36,7 +36,7 @@ import yaml
 
 from ustar.data.episodes import atomic_write_text
 from ustar.eval.figures import plot_seed_intervals, plot_variant_comparison, save_figure
-from ustar.eval.stats import SeedSummary, best_variant_per_seed, seed_summary
+from ustar.eval.stats import SeedSummary, best_variant_per_seed, clear_minimum, seed_summary
 
 __all__ = [
     "CSV_COLUMNS",
@@ -256,6 +256,7 @@ def _csv_value(x: Any) -> str:
 def aggregate(root: PathLike, out_dir: PathLike | None = None,
               metrics: Sequence[str] = DEFAULT_METRICS, reference: str = "E5",
               confidence: float = 0.95, representative_seed: int = 42,
+              hatched: Sequence[str] = ("E6", "E7", "E8"), star_margin: float = 0.03,
               dpi: int = 120) -> dict[str, Any]:
     """Aggregate the evaluated runs below `root` over seeds and write the summary files.
 
@@ -268,6 +269,9 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
         confidence: level of the Student t intervals (SPEC §4: 0.95).
         representative_seed: seed of Table 9 and Figure 12 (the paper's 42); if no run has
             it, the smallest evaluated seed is used.
+        hatched: variants drawn hatched in Figure 12 (the paper: the operator variants).
+        star_margin: Figure 12 stars a panel's minimum when it lies at least this fraction
+            below the second-lowest bar (the paper: 0.03).
         dpi: PNG resolution.
 
     Returns:
@@ -365,7 +369,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
 
     by_key = {(r.variant, r.seed): r for r in runs}
     files["fig12"] = _figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed,
-                              reference, dpi)
+                              reference, hatched, star_margin, dpi)
     files["fig14"] = _figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi)
 
     result: dict[str, Any] = {
@@ -380,8 +384,14 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
 
 
 def _figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int], RunRecord],
-              metrics: Sequence[str], seed: int, reference: str, dpi: int) -> Path | None:
-    """Fig. 12: the representative seed's error metrics (log scale) and runtime."""
+              metrics: Sequence[str], seed: int, reference: str, hatched: Sequence[str],
+              star_margin: float, dpi: int) -> Path | None:
+    """Fig. 12: the representative seed's error metrics (log scale) and runtime.
+
+    As in the paper: the reference (E5) bars are outlined in black, the `hatched` variants
+    are hatched, and a star marks a panel's minimum that is at least `star_margin` below
+    the second-lowest bar (a clear winner at that seed).
+    """
     shown = [v for v in variants if (v, seed) in by_key]
     errors = [m for m in metrics if metric_direction(m) == "min" and not m.startswith("cost/")]
     runtime_key = next((m for m in metrics if m.startswith("cost/")), None)
@@ -399,11 +409,20 @@ def _figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, in
                                   title=f"Variant comparison, seed {seed}")
     if runtime is not None and runtime_key is not None:
         fig.axes[-1].set_title(f"{runtime_key} [ms]", fontsize=9, pad=12)
-    if reference in shown:  # as in the paper: the reference (E5) bars outlined in black
-        for ax in fig.axes:
-            bar = ax.patches[shown.index(reference)]
-            bar.set_edgecolor("black")
-            bar.set_linewidth(1.5)
+    columns = [*panels.values(), *([runtime] if runtime is not None else [])]
+    for ax, values in zip(fig.axes, columns):
+        bars = ax.patches
+        for i, variant in enumerate(shown):
+            if variant == reference:
+                bars[i].set_edgecolor("black")
+                bars[i].set_linewidth(1.5)
+            if variant in hatched:
+                bars[i].set_hatch("//")
+        star = clear_minimum(values, star_margin)
+        if star is not None:
+            # above the value label, which sits on top of the bar
+            ax.annotate("\u2605", (star, values[star]), xytext=(0, 9), textcoords="offset points",
+                        ha="center", va="bottom", fontsize=11, color="black")
     return save_figure(fig, path, dpi=dpi)
 
 

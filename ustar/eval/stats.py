@@ -18,6 +18,7 @@ from scipy import stats
 __all__ = [
     "SeedSummary",
     "best_variant_per_seed",
+    "clear_minimum",
     "paired_differences",
     "seed_summary",
     "spearman",
@@ -129,6 +130,22 @@ def best_variant_per_seed(table: Table, lower_is_better: bool = True) -> dict[in
         if candidates:
             best[seed] = min(candidates, key=lambda c: c[0])[1]
     return best
+
+
+def clear_minimum(values: Sequence[float] | np.ndarray, margin: float) -> int | None:
+    """Index of the smallest finite value if it lies at least `margin` (a fraction) below
+    the second smallest, else None (Fig. 12's stars: "minima at least 3 % below the
+    second-lowest value"). Fewer than two finite values have no clear minimum.
+    """
+    if not 0.0 <= margin < 1.0:
+        raise ValueError(f"margin must be a fraction in [0, 1), got {margin}")
+    a = np.asarray(values, dtype=float)
+    finite = np.flatnonzero(np.isfinite(a))
+    if finite.size < 2:
+        return None
+    order = finite[np.argsort(a[finite], kind="stable")]
+    lowest, second = a[order[0]], a[order[1]]
+    return int(order[0]) if lowest <= (1.0 - margin) * second else None
 
 
 def spearman(x: Sequence[float] | np.ndarray,
