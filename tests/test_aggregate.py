@@ -181,6 +181,25 @@ def test_markdown_tables_and_skipped_run(result: dict) -> None:
     assert result["representative_seed"] == 42
 
 
+def test_summary_lists_the_commit_of_each_run(tmp_path: Path) -> None:
+    root = make_multirun(tmp_path)
+    # two runs say where their evaluation came from; one of them was uncommitted code
+    for name, dirty in (("experiment=E2,seed=42", False), ("experiment=E2,seed=142", True)):
+        path = root / "2024-01-01_00-00-00" / name / "eval" / "metrics.json"
+        m = json.loads(path.read_text())
+        m.update({"code/git_commit": "0123456789abcdef" * 2 + "01234567",
+                  "code/git_dirty": dirty})
+        path.write_text(json.dumps(m))
+    result = aggregate(root)
+    codes = {(r.variant, r.seed): r.code for r in result["runs"]}
+    assert codes[("E2", 42)] == "0123456789ab" and codes[("E2", 142)] == "0123456789ab+dirty"
+    assert codes[("E5", 42)] == "unrecorded"
+    md = result["files"]["md"].read_text().split("## Code")[1].split("## Skipped")[0]
+    assert "| `0123456789ab` | 1 | E2 |" in md
+    assert "| `0123456789ab+dirty` | 1 | E2 |" in md
+    assert "| unrecorded | 7 | E2, E3, E5 |" in md
+
+
 def test_pngs_are_valid(result: dict) -> None:
     for key in ("fig12", "fig14"):
         path = result["files"][key]

@@ -34,6 +34,7 @@ def test_e2_smoke_run_writes_metrics_logs_and_checkpoints(cfg) -> None:
     assert (out / "checkpoints" / "best.ckpt").is_file()
     assert list((out / "tensorboard").glob("events.out.tfevents.*"))
     assert (out / "config.yaml").is_file()
+    assert "code/git_commit" in saved and "code/torch" in saved  # provenance recorded
 
 
 def test_same_seed_gives_same_metrics_on_cpu(cfg, tmp_path: Path) -> None:

@@ -20,6 +20,7 @@ from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import atomic_write_json, atomic_write_text
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODERS
+from ustar.provenance import code_provenance
 from ustar.utils.build import build, to_plain
 
 log = logging.getLogger(__name__)
@@ -178,6 +179,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics.update({f"time/{k}": v for k, v in timing.items()})
     metrics["run/name"] = str(cfg.name)
     metrics["run/seed"] = int(cfg.seed)
+    metrics.update(code_provenance())
     atomic_write_json(out / "metrics.json", metrics)
     log.info("metrics written to %s", out / "metrics.json")
     if cfg.eval:  # the full evaluation protocol (SPEC §4) into RUN_DIR/eval/

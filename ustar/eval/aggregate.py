@@ -93,6 +93,8 @@ class RunRecord:
             Empty for a skipped run.
         skipped: why the run is not aggregated (no evaluation), or None.
         non_numeric: keys of ``eval/metrics.json`` whose value is not a number.
+        code: the commit the evaluation ran at (``code/git_commit``, "+dirty" when the
+            checkout had uncommitted changes), or "unrecorded".
     """
 
     variant: str
@@ -101,6 +103,7 @@ class RunRecord:
     metrics: dict[str, float] = field(default_factory=dict)
     skipped: str | None = None
     non_numeric: tuple[str, ...] = ()
+    code: str = "unrecorded"
 
     @property
     def evaluated(self) -> bool:
@@ -141,7 +144,15 @@ def _read_config(path: Path) -> tuple[str, int]:
     return name, seed
 
 
-def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...]]:
+def _code_label(raw: Mapping[str, Any]) -> str:
+    """The provenance of an evaluation (see `ustar.provenance`) as one short label."""
+    commit = raw.get("code/git_commit")
+    if not isinstance(commit, str) or not commit:
+        return "unrecorded"
+    return commit[:12] + ("+dirty" if raw.get("code/git_dirty") else "")
+
+
+def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...], str]:
     try:
         raw = json.loads(path.read_text())  # json accepts NaN/Infinity literals too
     except (OSError, json.JSONDecodeError) as err:
@@ -159,7 +170,7 @@ def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...]]:
             metrics[key] = float(value)
         else:
             other.append(key)
-    return metrics, tuple(sorted(other))
+    return metrics, tuple(sorted(other)), _code_label(raw)
 
 
 def find_runs(root: PathLike) -> list[RunRecord]:
@@ -190,8 +201,8 @@ def find_runs(root: PathLike) -> list[RunRecord]:
         variant, seed = _read_config(folder / CONFIG_FILE)
         metrics_path = folder / METRICS_FILE
         if metrics_path.is_file():
-            metrics, other = _read_metrics(metrics_path)
-            records.append(RunRecord(variant, seed, folder, metrics, None, other))
+            metrics, other, code = _read_metrics(metrics_path)
+            records.append(RunRecord(variant, seed, folder, metrics, None, other, code))
         else:
             records.append(RunRecord(variant, seed, folder,
                                      skipped=f"no {METRICS_FILE.as_posix()} (not evaluated)"))
@@ -515,6 +526,17 @@ def _markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str], refere
     if unranked:
         lines += [f"Not ranked (best at the nominal level, not an extreme): "
                   f"{', '.join(unranked)}.", ""]
+
+    lines += ["## Code", "", "The commit each evaluation ran at (`code/git_commit` of "
+              "`eval/metrics.json`; \"unrecorded\" for runs made before ustar recorded it).",
+              ""]
+    codes: dict[str, list[RunRecord]] = {}
+    for r in res["runs"]:
+        codes.setdefault(r.code, []).append(r)
+    rows = [[f"`{c}`" if c != "unrecorded" else c, str(len(rs)),
+             ", ".join(sorted({r.variant for r in rs}, key=_variant_key))]
+            for c, rs in sorted(codes.items())]
+    lines += _md_table(["commit", "runs", "variants"], rows)
 
     lines += ["## Skipped runs", ""]
     if res["skipped"]:

@@ -320,7 +320,8 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
         panels["runtime [ms]"] = runtime_ms
     if not panels:
         raise ValueError("plot_variant_comparison needs at least one metric")
-    fig = Figure(figsize=(3.4 * len(panels), 3.4), layout="constrained")
+    width = max(3.4, 0.5 * len(variants))  # room for one value label per bar
+    fig = Figure(figsize=(width * len(panels), 3.4), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False).ravel()
     for ax, (name, values) in zip(axes, panels.items()):
         a = _arr(values, name, 1)
@@ -336,7 +337,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
             ax.set_yscale("log")
             ax.set_ylim(bottom=10.0 ** np.floor(np.log10(positive.min())))
         for i, v in enumerate(a):
-            ax.annotate(f"{v:.4g}", (i, v), ha="center", va="bottom", fontsize=7)
+            ax.annotate(f"{v:.3g}", (i, v), ha="center", va="bottom", fontsize=7)
         ax.set_xticks(range(len(variants)), list(variants), fontsize=8)
         ax.set_title(name, fontsize=9, pad=12)
     fig.suptitle(title)

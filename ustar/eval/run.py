@@ -24,6 +24,7 @@ from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.lit.dynamics import DynamicsModule
 from ustar.metrics.functional import gaussian_z
 from ustar.models.predictor import NextStatePredictor
+from ustar.provenance import code_provenance
 from ustar.types import STATE_GROUPS, STATE_NAMES
 
 log = logging.getLogger(__name__)
@@ -226,7 +227,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     out = Path(out_dir) if out_dir is not None else run_dir / "eval"
     (out / "figures").mkdir(parents=True, exist_ok=True)
     metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
-                               "run/checkpoint": str(ckpt), "data/root": str(root)}
+                               "run/checkpoint": str(ckpt), "data/root": str(root),
+                               **code_provenance()}
     results: dict[str, SubsetResult] = {}
     for s in wanted:
         log.info("evaluating %s on %s", cfg.name, s)
