@@ -20,7 +20,7 @@ train: true            # E1 (physics only) sets false: evaluated as is
 eval: true             # run the full evaluation (eval.py) at the end
 torch_threads: null    # CPU threads per job (null: torch's default); 1 under parallel local sweeps
 ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpoints/last.ckpt)
-init_from: null        # start from another run's weights (E8: an E7 run folder or checkpoint)
+init_from: null        # start from another run's weights (E8: an E7 run folder, checkpoint, or E7 sweep folder)
 init_required: null    # set by experiments that must start from another (E8: E7)
 
 hydra:

@@ -213,6 +213,40 @@ def test_e8_starts_from_e7(cfg, tmp_path: Path) -> None:
     assert metrics["test/one_step_rmse"] > 0
 
 
+def test_e8_sweep_finds_the_e7_run_of_its_own_seed(cfg, tmp_path: Path) -> None:
+    import shutil
+
+    from ustar.training import init_checkpoint
+
+    sweep = tmp_path / "e7_sweep"
+    run(cfg("experiment=E7", f"paths.output_dir='{sweep / 'experiment=E7,seed=42'}'"))
+    # a second seed's run: the same files under another seed (training it again is slow)
+    other = sweep / "nested" / "experiment=E7,seed=142"
+    shutil.copytree(sweep / "experiment=E7,seed=42", other)
+    config = other / "config.yaml"
+    config.write_text(config.read_text().replace("\nseed: 42\n", "\nseed: 142\n"))
+    (other / "checkpoints" / "last.ckpt").write_bytes(b"")  # a different file to point at
+
+    assert init_checkpoint(sweep, "E7", 42) == sweep / "experiment=E7,seed=42/checkpoints/last.ckpt"
+    assert init_checkpoint(sweep, "E7", 142) == other / "checkpoints/last.ckpt"
+    # a run folder or a file is used as given, whatever the seed
+    assert init_checkpoint(other, "E7", 42) == other / "checkpoints/last.ckpt"
+    with pytest.raises(ConfigError, match=r"no trained E7 run\(s\) with seed 7 .*\[42, 142\]"):
+        init_checkpoint(sweep, "E7", 7)
+    with pytest.raises(ConfigError, match="no trained E2 run"):
+        init_checkpoint(sweep, "E2", 42)
+    with pytest.raises(ConfigError, match=r"no checkpoints/last\.ckpt"):
+        init_checkpoint(sweep, None, 42)  # without a required variant there is no search
+    shutil.copytree(other, sweep / "again" / "experiment=E7,seed=142")
+    with pytest.raises(ConfigError, match="2 trained E7 run"):
+        init_checkpoint(sweep, "E7", 142)
+    # validate() resolves it before any work
+    with pytest.raises(ConfigError, match="seed 7"):
+        validate(cfg("experiment=E8", f"init_from={sweep}", "seed=7"))
+    validate(cfg("experiment=E8", f"init_from={sweep}", "seed=42",
+                 "schedule.stages.0.horizon=20"))
+
+
 def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None:
     run(cfg("experiment=E2", f"paths.output_dir={tmp_path / 'e2'}"))
     with pytest.raises(ConfigError, match="does not match"):

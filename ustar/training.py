@@ -44,6 +44,38 @@ def checkpoint_file(path: str | Path, what: str) -> Path:
     return p
 
 
+def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
+    """The checkpoint to start from: a file, a run folder, or (with `required`) a sweep
+    folder holding the `required` variant's run of the same `seed`.
+
+    The last form lets a five-seed sweep start each seed from its own parent run:
+    ``python train.py -m experiment=E8 seed=42,142 init_from=<the E7 multirun folder>``.
+    """
+    p = Path(path)
+    if not p.is_dir() or any((p / n).is_file() for n in ("checkpoints/last.ckpt",
+                                                          "checkpoints/best.ckpt")):
+        return checkpoint_file(p, "init_from")
+    if required is None:
+        return checkpoint_file(p, "init_from")  # its error: no checkpoint in the folder
+    from ustar.eval.aggregate import AggregateError, find_runs
+
+    try:
+        runs = [r for r in find_runs(p) if r.variant == required]
+    except AggregateError as err:
+        raise ConfigError(f"init_from={path}: {err}") from None
+    trained = [r for r in runs if (r.folder / "checkpoints/last.ckpt").is_file()]
+    match = [r for r in trained if r.seed == seed]
+    if len(match) != 1:
+        found = sorted(r.seed for r in trained)
+        what = "no" if not match else f"{len(match)}"
+        raise ConfigError(
+            f"init_from={path}: {what} trained {required} run(s) with seed {seed} below the "
+            f"folder (trained {required} seeds there: {found or 'none'}); train "
+            f"`python train.py experiment={required} seed={seed}` into it, or pass one run "
+            "folder or checkpoint")
+    return checkpoint_file(match[0].folder, "init_from")
+
+
 def make_schedule(cfg: DictConfig) -> StageSchedule | None:
     """The stage schedule, or None for untrained variants (E1)."""
     stages = to_plain(cfg.schedule.stages)
@@ -89,7 +121,7 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
                           f"(python train.py experiment={needs}) and pass init_from=<its run "
                           "folder or checkpoint>")
     if init_from is not None:
-        checkpoint_file(init_from, "init_from")
+        init_checkpoint(init_from, needs, int(cfg.seed))
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
@@ -147,8 +179,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     datamodule.setup("fit")
     assert datamodule.stats is not None
     module.net.norm.set(datamodule.stats)
+    init = None
     if cfg.init_from is not None:
-        load_weights(module, checkpoint_file(cfg.init_from, "init_from"))
+        init = init_checkpoint(cfg.init_from, cfg.get("init_required"), int(cfg.seed))
+        log.info("starting from the weights of %s", init)
+        load_weights(module, init)
 
     callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
     if schedule is not None:
@@ -179,6 +214,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics.update({f"time/{k}": v for k, v in timing.items()})
     metrics["run/name"] = str(cfg.name)
     metrics["run/seed"] = int(cfg.seed)
+    if init is not None:
+        metrics["run/init_from"] = str(init)
     metrics.update(code_provenance())
     atomic_write_json(out / "metrics.json", metrics)
     log.info("metrics written to %s", out / "metrics.json")
