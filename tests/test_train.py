@@ -120,6 +120,24 @@ def test_resumed_run_reapplies_its_stage(cfg, tmp_path: Path) -> None:
     assert record["applied"] == [0, 1, 2, 3, 4, 5]
 
 
+def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path: Path) -> None:
+    # E2: two one-epoch stages of three batches, cut after the first epoch; the shuffle
+    # stream is restored from the checkpoint, so epoch 2 sees the same batches
+    common = ("experiment=E2", "data.batch_size=8", "budget.limit_train_batches=3")
+    run(cfg(*common, f"paths.output_dir={tmp_path / 'whole'}"))
+    run(cfg(*common, f"paths.output_dir={tmp_path / 'cut'}", "trainer.max_steps=3"))
+    cut = tmp_path / "cut/checkpoints/last.ckpt"
+    assert torch.load(cut, weights_only=True)["global_step"] == 3
+    run(cfg(*common, f"paths.output_dir={tmp_path / 'resumed'}", f"ckpt_path={cut}"))
+    whole = torch.load(tmp_path / "whole/checkpoints/last.ckpt", weights_only=True)
+    resumed = torch.load(tmp_path / "resumed/checkpoints/last.ckpt", weights_only=True)
+    assert whole["global_step"] == resumed["global_step"] == 6
+    for k, v in whole["state_dict"].items():
+        assert torch.equal(v, resumed["state_dict"][k]), k
+    # without the stored stream the second epoch would replay the first epoch's order
+    assert "train_shuffle_state" in resumed["FlightDataModule"]
+
+
 def test_checkpoint_reloads_with_weights_only_and_predicts_the_same(cfg, tiny_root) -> None:
     from ustar.data.datamodule import FlightDataModule
 

@@ -4,7 +4,8 @@
 theirs), so a first ``python train.py`` on a fresh checkout just works. ``setup`` loads and
 verifies it, fits the normalisation on the training episodes only, and builds window
 datasets for train, val, test and every other subset. The statistics are returned from
-``state_dict()`` so they travel with the checkpoint.
+``state_dict()`` so they travel with the checkpoint, with the state of the training
+shuffle so that a resumed run continues the batch order of an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from ustar.data.normalization import Statistics, fit_statistics
 from ustar.data.windows import WindowDataset, identity_collate
 
 EVAL_SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay", "ood_noise")
+SHUFFLE_KEY = "train_shuffle_state"  # in the checkpoint's datamodule state
 
 
 class FlightDataModule(L.LightningDataModule):
@@ -61,6 +63,10 @@ class FlightDataModule(L.LightningDataModule):
         self.generate_workers, self.verify = generate_workers, verify
         self.dataset: Dataset | None = None
         self.stats: Statistics | None = None
+        # the training loader's shuffle stream; its state travels with the checkpoint so a
+        # resumed run sees the same batches as one that was never interrupted
+        self._shuffle: torch.Generator | None = None
+        self._resume_shuffle: torch.Tensor | None = None
 
     # -- data on disk ---------------------------------------------------------------------
     def prepare_data(self) -> None:
@@ -106,39 +112,50 @@ class FlightDataModule(L.LightningDataModule):
         """Windows of a split role or subset."""
         return WindowDataset(self.episodes(name), self.history, horizon, stride)
 
-    def _loader(self, data: WindowDataset, shuffle: bool) -> DataLoader:
-        generator = torch.Generator().manual_seed(self.seed) if shuffle else None
-        return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle,
-                          generator=generator,
+    def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None) -> DataLoader:
+        """Batches of `data`, shuffled by the `shuffle` stream when one is given."""
+        return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
+                          generator=shuffle,
                           collate_fn=identity_collate,  # type: ignore[arg-type]
                           num_workers=self.num_workers,
                           persistent_workers=self.num_workers > 0)
 
     def train_dataloader(self) -> DataLoader:
         """Shuffled training windows with `horizon` targets."""
-        return self._loader(self.windows("train", self.horizon, self.train_stride), True)
+        self._shuffle = torch.Generator().manual_seed(self.seed)
+        if self._resume_shuffle is not None:  # continue where the checkpointed run stopped
+            self._shuffle.set_state(self._resume_shuffle)
+            self._resume_shuffle = None
+        return self._loader(self.windows("train", self.horizon, self.train_stride),
+                            self._shuffle)
 
     def val_dataloader(self) -> DataLoader:
         """One-step validation windows."""
-        return self._loader(self.windows("val", 1, self.eval_stride), False)
+        return self._loader(self.windows("val", 1, self.eval_stride))
 
     def test_dataloader(self) -> DataLoader:
         """One-step test windows."""
-        return self._loader(self.windows("test", 1, self.eval_stride), False)
+        return self._loader(self.windows("test", 1, self.eval_stride))
 
     def subset_dataloader(self, subset: str, horizon: int = 1) -> DataLoader:
         """One-step windows of any subset (OOD evaluation)."""
-        return self._loader(self.windows(subset, horizon, self.eval_stride), False)
+        return self._loader(self.windows(subset, horizon, self.eval_stride))
 
     # -- checkpoint -------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        """The fitted statistics (plain tensors)."""
-        return {} if self.stats is None else dict(self.stats.__dict__)
+        """The fitted statistics and the shuffle stream's state (plain tensors)."""
+        state: dict[str, Any] = {} if self.stats is None else dict(self.stats.__dict__)
+        if self._shuffle is not None:
+            state[SHUFFLE_KEY] = self._shuffle.get_state()
+        return state
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        """Reuse a checkpoint's statistics instead of refitting."""
-        if state_dict:
-            self.stats = Statistics(**state_dict)
+        """Reuse a checkpoint's statistics instead of refitting, and continue its shuffle
+        stream in the next `train_dataloader` (checkpoints without one start it afresh)."""
+        state = dict(state_dict)
+        self._resume_shuffle = state.pop(SHUFFLE_KEY, None)
+        if state:
+            self.stats = Statistics(**state)
 
     @property
     def subsets(self) -> Sequence[str]:
