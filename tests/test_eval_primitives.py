@@ -213,7 +213,9 @@ def test_clear_minimum_needs_the_margin_over_the_runner_up():
     assert clear_minimum([1.0, 0.96, 2.0], 0.03) == 1  # 4 % below 1.0
     assert clear_minimum([1.0, 0.98, 2.0], 0.03) is None  # only 2 % below
     assert clear_minimum([1.0, 0.97, 2.0], 0.03) == 1  # exactly at the margin counts
-    assert clear_minimum([0.5, 0.5], 0.0) == 0  # a tie with margin 0: the first
+    assert clear_minimum([0.5, 0.5], 0.0) is None  # a tie is no clear minimum
+    assert clear_minimum([0.0, 0.0, 1.0], 0.03) is None
+    assert clear_minimum([0.0, 0.5], 0.03) == 0
     assert clear_minimum([np.nan, 3.0, 1.0, np.inf], 0.03) == 2  # non-finite never compete
     assert clear_minimum([np.nan, 1.0], 0.03) is None  # nothing to compare against
     with pytest.raises(ValueError, match="margin"):

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,8 +21,11 @@ needs_git = pytest.mark.skipif(shutil.which("git") is None, reason="git not inst
 def test_commit_is_the_checkouts_head() -> None:
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True)
+    top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=ROOT,
+                         capture_output=True, text=True)
     info = code_provenance()
-    if head.returncode != 0:  # an installed copy outside git records no commit
+    if head.returncode != 0 or Path(top.stdout.strip()).resolve() != ROOT:
+        # not a checkout of ustar itself: no commit recorded
         assert info["code/git_commit"] is None and info["code/git_dirty"] is None
     else:
         assert info["code/git_commit"] == head.stdout.strip()
@@ -46,3 +51,24 @@ def test_git_helper_reads_a_repository_and_tolerates_none(tmp_path: Path) -> Non
     assert provenance._git(status, tmp_path) == ""  # clean
     (tmp_path / "a.txt").write_text("2")
     assert provenance._git(status, tmp_path)  # a tracked change: dirty
+
+
+@needs_git
+def test_a_copy_inside_another_repository_records_no_commit(tmp_path: Path) -> None:
+    # as if installed (not editable) into a venv that lives inside some other project
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false"]
+    subprocess.run([*git, "init", "-q"], cwd=tmp_path, check=True)
+    site = tmp_path / ".venv" / "site-packages" / "ustar"
+    site.mkdir(parents=True)
+    shutil.copy(ROOT / "ustar" / "provenance.py", site / "provenance.py")
+    (tmp_path / "x.txt").write_text("x")
+    subprocess.run([*git, "add", "x.txt"], cwd=tmp_path, check=True)
+    subprocess.run([*git, "commit", "-qm", "x"], cwd=tmp_path, check=True)
+    code = ("import importlib.util, json, sys; "
+            f"spec = importlib.util.spec_from_file_location('p', {str(site / 'provenance.py')!r}); "
+            "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
+            "print(json.dumps(m.code_provenance()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    info = json.loads(out.stdout)
+    assert info["code/git_commit"] is None and info["code/git_dirty"] is None

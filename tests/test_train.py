@@ -120,10 +120,13 @@ def test_resumed_run_reapplies_its_stage(cfg, tmp_path: Path) -> None:
     assert record["applied"] == [0, 1, 2, 3, 4, 5]
 
 
-def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path: Path) -> None:
+@pytest.mark.parametrize("workers", [0, 1])
+def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path: Path,
+                                                                    workers: int) -> None:
     # E2: two one-epoch stages of three batches, cut after the first epoch; the shuffle
     # stream is restored from the checkpoint, so epoch 2 sees the same batches
-    common = ("experiment=E2", "data.batch_size=8", "budget.limit_train_batches=3")
+    common = ("experiment=E2", "data.batch_size=8", "budget.limit_train_batches=3",
+              f"data.num_workers={workers}")
     run(cfg(*common, f"paths.output_dir={tmp_path / 'whole'}"))
     run(cfg(*common, f"paths.output_dir={tmp_path / 'cut'}", "trainer.max_steps=3"))
     cut = tmp_path / "cut/checkpoints/last.ckpt"
@@ -249,14 +252,26 @@ def test_e8_sweep_finds_the_e7_run_of_its_own_seed(cfg, tmp_path: Path) -> None:
     assert init_checkpoint(sweep, "E7", 142) == other / "checkpoints/last.ckpt"
     # a run folder or a file is used as given, whatever the seed
     assert init_checkpoint(other, "E7", 42) == other / "checkpoints/last.ckpt"
-    with pytest.raises(ConfigError, match=r"no trained E7 run\(s\) with seed 7 .*\[42, 142\]"):
+    with pytest.raises(ConfigError, match=r"no finished E7 run\(s\) with seed 7 .*\[42, 142\]"):
         init_checkpoint(sweep, "E7", 7)
-    with pytest.raises(ConfigError, match="no trained E2 run"):
+    with pytest.raises(ConfigError, match="no finished E2 run"):
         init_checkpoint(sweep, "E2", 42)
     with pytest.raises(ConfigError, match=r"no checkpoints/last\.ckpt"):
         init_checkpoint(sweep, None, 42)  # without a required variant there is no search
+    # an unfinished run (a checkpoint, no metrics.json yet) is never picked, and two
+    # evaluated runs of another variant do not get in the way
+    crashed = sweep / "crashed" / "experiment=E7,seed=142"
+    shutil.copytree(other, crashed)
+    (crashed / "metrics.json").unlink()
+    assert init_checkpoint(sweep, "E7", 142) == other / "checkpoints/last.ckpt"
+    for twin in ("a", "b"):
+        e2 = sweep / twin / "experiment=E2,seed=42"
+        (e2 / "eval").mkdir(parents=True)
+        (e2 / "config.yaml").write_text("name: E2\nseed: 42\n")
+        (e2 / "eval" / "metrics.json").write_text("{}")
+    assert init_checkpoint(sweep, "E7", 42) == sweep / "experiment=E7,seed=42/checkpoints/last.ckpt"
     shutil.copytree(other, sweep / "again" / "experiment=E7,seed=142")
-    with pytest.raises(ConfigError, match="2 trained E7 run"):
+    with pytest.raises(ConfigError, match="2 finished E7 run"):
         init_checkpoint(sweep, "E7", 142)
     # validate() resolves it before any work
     with pytest.raises(ConfigError, match="seed 7"):

@@ -30,13 +30,17 @@ def _git(args: list[str], cwd: Path) -> str | None:
 @cache
 def code_provenance() -> dict[str, str | bool | None]:
     """``code/git_commit`` and ``code/git_dirty`` of the checkout ustar is imported from
-    (None for an installed copy outside git) and ``code/<package>`` versions.
+    (None for an installed copy, not a checkout) and ``code/<package>`` versions.
 
     ``git_dirty`` is True when tracked files differ from the commit, so a result from
     uncommitted code is never mistaken for one from the commit.
     """
     source = Path(__file__).resolve().parent
-    commit = _git(["rev-parse", "HEAD"], source)
+    top = _git(["rev-parse", "--show-toplevel"], source)
+    # only the checkout that holds this package: a copy installed into some other
+    # repository's virtual environment must not report that repository's commit
+    ours = top is not None and Path(top).resolve() == source.parent
+    commit = _git(["rev-parse", "HEAD"], source) if ours else None
     dirty = None
     if commit is not None:
         status = _git(["status", "--porcelain", "--untracked-files=no"], source)

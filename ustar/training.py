@@ -60,19 +60,23 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
     from ustar.eval.aggregate import AggregateError, find_runs
 
     try:
-        runs = [r for r in find_runs(p) if r.variant == required]
+        runs = [r for r in find_runs(p, unique=False) if r.variant == required]
     except AggregateError as err:
         raise ConfigError(f"init_from={path}: {err}") from None
-    trained = [r for r in runs if (r.folder / "checkpoints/last.ckpt").is_file()]
+    # finished: metrics.json is written after fit; last.ckpt alone may be a crashed or
+    # still-running run's
+    trained = [r for r in runs if (r.folder / "checkpoints/last.ckpt").is_file()
+               and (r.folder / "metrics.json").is_file()]
     match = [r for r in trained if r.seed == seed]
     if len(match) != 1:
         found = sorted(r.seed for r in trained)
         what = "no" if not match else f"{len(match)}"
+        folders = "" if len(match) < 2 else f" ({', '.join(str(r.folder) for r in match)})"
         raise ConfigError(
-            f"init_from={path}: {what} trained {required} run(s) with seed {seed} below the "
-            f"folder (trained {required} seeds there: {found or 'none'}); train "
-            f"`python train.py experiment={required} seed={seed}` into it, or pass one run "
-            "folder or checkpoint")
+            f"init_from={path}: {what} finished {required} run(s) with seed {seed} below "
+            f"the folder{folders} (finished {required} seeds there: {found or 'none'}); "
+            f"train `python train.py experiment={required} seed={seed}` into it, or pass "
+            "one run folder or checkpoint")
     return checkpoint_file(match[0].folder, "init_from")
 
 

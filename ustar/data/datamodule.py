@@ -5,7 +5,8 @@ theirs), so a first ``python train.py`` on a fresh checkout just works. ``setup`
 verifies it, fits the normalisation on the training episodes only, and builds window
 datasets for train, val, test and every other subset. The statistics are returned from
 ``state_dict()`` so they travel with the checkpoint, with the state of the training
-shuffle so that a resumed run continues the batch order of an uninterrupted one.
+shuffle so that a run resumed from an epoch-end checkpoint continues the batch order of an
+uninterrupted one.
 """
 
 from __future__ import annotations
@@ -113,12 +114,17 @@ class FlightDataModule(L.LightningDataModule):
         return WindowDataset(self.episodes(name), self.history, horizon, stride)
 
     def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None) -> DataLoader:
-        """Batches of `data`, shuffled by the `shuffle` stream when one is given."""
+        """Batches of `data`, shuffled by the `shuffle` stream when one is given.
+
+        Each epoch's iterator draws the workers' base seed and the permutation from that
+        stream. The shuffled loader therefore never keeps persistent workers: they would
+        draw the seed once per run, and a resumed run would draw it once more.
+        """
         return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
                           generator=shuffle,
                           collate_fn=identity_collate,  # type: ignore[arg-type]
                           num_workers=self.num_workers,
-                          persistent_workers=self.num_workers > 0)
+                          persistent_workers=self.num_workers > 0 and shuffle is None)
 
     def train_dataloader(self) -> DataLoader:
         """Shuffled training windows with `horizon` targets."""

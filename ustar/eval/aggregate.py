@@ -173,11 +173,13 @@ def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...], str]:
     return metrics, tuple(sorted(other)), _code_label(raw)
 
 
-def find_runs(root: PathLike) -> list[RunRecord]:
+def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
     """Every run folder below `root`, evaluated or not.
 
     Args:
         root: a multirun (or any) folder; run folders may sit at any depth.
+        unique: refuse two evaluated runs with the same (variant, seed) (aggregation
+            needs one value per pair; a caller that picks runs itself passes False).
 
     Returns:
         Records sorted by (variant, seed, folder); unevaluated ones carry `skipped`.
@@ -207,6 +209,8 @@ def find_runs(root: PathLike) -> list[RunRecord]:
             records.append(RunRecord(variant, seed, folder,
                                      skipped=f"no {METRICS_FILE.as_posix()} (not evaluated)"))
     records.sort(key=lambda r: (_variant_key(r.variant), r.seed, str(r.folder)))
+    if not unique:
+        return records
     seen: dict[tuple[str, int], RunRecord] = {}
     for rec in records:
         if not rec.evaluated:
@@ -528,8 +532,9 @@ def _markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str], refere
                   f"{', '.join(unranked)}.", ""]
 
     lines += ["## Code", "", "The commit each evaluation ran at (`code/git_commit` of "
-              "`eval/metrics.json`; \"unrecorded\" for runs made before ustar recorded it).",
-              ""]
+              "`eval/metrics.json`; the training commit is in the run's own `metrics.json`). "
+              "\"unrecorded\": evaluated before ustar recorded it, or not from a git "
+              "checkout.", ""]
     codes: dict[str, list[RunRecord]] = {}
     for r in res["runs"]:
         codes.setdefault(r.code, []).append(r)

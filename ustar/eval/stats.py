@@ -145,7 +145,9 @@ def clear_minimum(values: Sequence[float] | np.ndarray, margin: float) -> int | 
         return None
     order = finite[np.argsort(a[finite], kind="stable")]
     lowest, second = a[order[0]], a[order[1]]
-    return int(order[0]) if lowest <= (1.0 - margin) * second else None
+    # strictly lowest, so a tie is never starred (also with margin 0 or non-positive values)
+    clear = lowest < second and lowest <= (1.0 - margin) * second
+    return int(order[0]) if clear else None
 
 
 def spearman(x: Sequence[float] | np.ndarray,
