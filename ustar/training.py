@@ -30,11 +30,14 @@ class ConfigError(ValueError):
     """A training config that cannot run; raised before any data or training work."""
 
 
+RUN_CHECKPOINTS = ("checkpoints/last.ckpt", "checkpoints/best.ckpt")  # a run folder's, in order
+
+
 def checkpoint_file(path: str | Path, what: str) -> Path:
     """A checkpoint file, or a run folder's ``checkpoints/{last,best}.ckpt``."""
     p = Path(path)
     if p.is_dir():
-        for name in ("checkpoints/last.ckpt", "checkpoints/best.ckpt"):
+        for name in RUN_CHECKPOINTS:
             if (p / name).is_file():
                 return p / name
         raise ConfigError(f"{what}={path}: the folder has no checkpoints/last.ckpt; give a run "
@@ -52,11 +55,9 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
     ``python train.py -m experiment=E8 seed=42,142 init_from=<the E7 multirun folder>``.
     """
     p = Path(path)
-    if not p.is_dir() or any((p / n).is_file() for n in ("checkpoints/last.ckpt",
-                                                          "checkpoints/best.ckpt")):
+    run_folder = any((p / n).is_file() for n in RUN_CHECKPOINTS)
+    if required is None or not p.is_dir() or run_folder:
         return checkpoint_file(p, "init_from")
-    if required is None:
-        return checkpoint_file(p, "init_from")  # its error: no checkpoint in the folder
     from ustar.eval.aggregate import AggregateError, find_runs
 
     try:

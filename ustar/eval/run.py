@@ -162,48 +162,41 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
 
     label = {s: s + (" (stored-noise diagnostic control)" if s in diagnostic else "")
              for s in subsets}
-    lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`", "",
-             "## One-step and rollout (Table 5)", "",
-             "| subset | one-step RMSE (norm.) | velocity m/s | rates rad/s | attitude rad | "
-             "position m | rollout pos. RMSE m | (JSBSim ref.) | 20 s RMSE | diverged |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for s in subsets:
-        lines.append(f"| {label[s]} | {f(f'{s}/one_step_rmse')} | "
-                     f"{f(f'{s}/rmse_velocity_mps')} | {f(f'{s}/rmse_rates_radps')} | "
-                     f"{f(f'{s}/rmse_attitude_rad')} | {f(f'{s}/rmse_position_m')} | "
-                     f"{f(f'{s}/rollout_pos_rmse_m', '.2f')} | "
-                     f"{f(f'{s}/rollout_pos_rmse_m_jsb', '.2f')} | "
-                     f"{f(f'{s}/rollout_rmse@20s')} | {f(f'{s}/diverged_episodes', '.0f')} |")
+
+    def subset_table(title: str, columns: Sequence[tuple[str, str, str]],
+                     intro: str | None = None) -> list[str]:
+        """A section with one row per subset; columns are (header, key suffix, format)."""
+        rows = [f"| {label[s]} | " + " | ".join(f(f"{s}/{key}", fmt) for _, key, fmt in columns)
+                + " |" for s in subsets]
+        return ["", f"## {title}", "", *([intro, ""] if intro else []),
+                "| subset | " + " | ".join(h for h, _, _ in columns) + " |",
+                "|---|" + "---|" * len(columns), *rows]
+
+    g = ".6g"
+    lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`"]
+    lines += subset_table("One-step and rollout (Table 5)", [
+        ("one-step RMSE (norm.)", "one_step_rmse", g), ("velocity m/s", "rmse_velocity_mps", g),
+        ("rates rad/s", "rmse_rates_radps", g), ("attitude rad", "rmse_attitude_rad", g),
+        ("position m", "rmse_position_m", g), ("rollout pos. RMSE m", "rollout_pos_rmse_m", ".2f"),
+        ("(JSBSim ref.)", "rollout_pos_rmse_m_jsb", ".2f"), ("20 s RMSE", "rollout_rmse@20s", g),
+        ("diverged", "diverged_episodes", ".0f")])
     hs = [k.split("@")[1] for k in metrics if k.startswith(f"{subsets[0]}/rollout_rmse@")]
     if hs:
-        lines += ["", "## Horizon-wise rollout RMSE over [0, h] (Table 7)", "",
-                  "| subset | " + " | ".join(hs) + " |", "|---|" + "---|" * len(hs)]
-        for s in subsets:
-            lines.append(f"| {label[s]} | " + " | ".join(f(f"{s}/rollout_rmse@{h}")
-                                                       for h in hs) + " |")
+        lines += subset_table("Horizon-wise rollout RMSE over [0, h] (Table 7)",
+                              [(h, f"rollout_rmse@{h}", g) for h in hs])
     if any(k.endswith("/picp95") for k in metrics):
-        lines += ["", "## One-step uncertainty (Table 8)", "",
-                  "| subset | NLL | PICP90 | PICP95 | MPIW95 (norm.) | calibration error |",
-                  "|---|---|---|---|---|---|"]
-        for s in subsets:
-            lines.append(f"| {label[s]} | {f(f'{s}/nll')} | {f(f'{s}/picp90')} | "
-                         f"{f(f'{s}/picp95')} | {f(f'{s}/mpiw95')} | "
-                         f"{f(f'{s}/calibration_error')} |")
-    lines += ["", "## High-maneuver segments", "",
-              "| subset | segments | samples | seconds | fast-state RMSE mean | SD |",
-              "|---|---|---|---|---|---|"]
-    for s in subsets:
-        lines.append(f"| {label[s]} | {f(f'{s}/maneuver_segments', '.0f')} | "
-                     f"{f(f'{s}/maneuver_samples', '.0f')} | {f(f'{s}/maneuver_seconds', '.2f')}"
-                     f" | {f(f'{s}/fast_state_rmse_mean')} | {f(f'{s}/fast_state_rmse_sd')} |")
+        lines += subset_table("One-step uncertainty (Table 8)", [
+            ("NLL", "nll", g), ("PICP90", "picp90", g), ("PICP95", "picp95", g),
+            ("MPIW95 (norm.)", "mpiw95", g), ("calibration error", "calibration_error", g)])
+    lines += subset_table("High-maneuver segments", [
+        ("segments", "maneuver_segments", ".0f"), ("samples", "maneuver_samples", ".0f"),
+        ("seconds", "maneuver_seconds", ".2f"), ("fast-state RMSE mean", "fast_state_rmse_mean", g),
+        ("SD", "fast_state_rmse_sd", g)])
     if "gate/lambda" in metrics:
-        lines += ["", "## Gate", "", f"lambda: {f('gate/lambda')} (initial "
-                  f"{f('gate/lambda_init')})", "",
-                  "| subset | " + " | ".join(f"g_{n} mean" for n in STATE_NAMES[:6]) + " |",
-                  "|---|" + "---|" * 6]
-        for s in subsets:
-            lines.append(f"| {label[s]} | " + " | ".join(
-                f(f"{s}/gate_mean_{n}", ".3f") for n in STATE_NAMES[:6]) + " |")
+        lines += subset_table("Gate", [(f"g_{n} mean", f"gate_mean_{n}", ".3f")
+                                       for n in STATE_NAMES[:6]],
+                              intro=f"lambda: {f('gate/lambda')} (initial "
+                                    f"{f('gate/lambda_init')})")
     lines += ["", "## Cost", "", f"parameters {f('cost/params', '.0f')}; one-step "
               f"{f('cost/one_step_ms_b256', '.3f')} ms at batch 256, "
               f"{f('cost/one_step_ms_b1', '.3f')} ms at batch 1; rollout "
