@@ -18,8 +18,8 @@ from ustar.eval.aggregate import (
     DEFAULT_METRICS,
     AggregateError,
     aggregate,
-    find_runs,
 )
+from ustar.runs import RunError, find_runs
 
 SEEDS = (42, 142, 242)
 # {metric: {variant: values at SEEDS}}; winners per seed are chosen to be unambiguous
@@ -213,7 +213,7 @@ def test_pngs_are_valid(result: dict) -> None:
 def test_duplicate_variant_seed_names_both_folders(tmp_path: Path) -> None:
     a = write_run(tmp_path / "a" / "experiment=E5,seed=42", "E5", 42, run_metrics("E5", 0))
     b = write_run(tmp_path / "b" / "x" / "seed=42", "E5", 42, run_metrics("E5", 0))
-    with pytest.raises(AggregateError, match="two evaluated runs") as err:
+    with pytest.raises(RunError, match="two evaluated runs") as err:
         find_runs(tmp_path)
     assert str(a) in str(err.value) and str(b) in str(err.value)
 
@@ -273,10 +273,10 @@ def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "config.yaml").write_text("name: E2\nseed: forty-two\n")
-    with pytest.raises(AggregateError, match=r"config.yaml: key `seed`.*'forty-two'"):
+    with pytest.raises(RunError, match=r"config.yaml: key `seed`.*'forty-two'"):
         find_runs(tmp_path)
     (bad / "config.yaml").write_text("seed: 42\n")
-    with pytest.raises(AggregateError, match=r"key `name`.*None"):
+    with pytest.raises(RunError, match=r"key `name`.*None"):
         find_runs(tmp_path)
     (bad / "config.yaml").write_text("name: E2\nseed: 42\n")
     (bad / "eval").mkdir()
@@ -284,7 +284,7 @@ def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
     with pytest.raises(AggregateError, match=r"test/one_step_rmse.*not numbers"):
         aggregate(tmp_path)
     (bad / "eval" / "metrics.json").write_text('{"test/one_step_rmse": 0.1')
-    with pytest.raises(AggregateError, match="cannot read evaluation metrics"):
+    with pytest.raises(RunError, match="cannot read evaluation metrics"):
         find_runs(tmp_path)
     with pytest.raises(ValueError, match="confidence"):
         aggregate(tmp_path, confidence=95)
@@ -292,7 +292,7 @@ def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
 
 def test_figure12_marks_reference_hatched_variants_and_clear_minima(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import ustar.eval.aggregate as agg
+    import ustar.eval.summary as agg
 
     drawn = {}
     real_save = agg.save_figure

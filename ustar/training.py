@@ -15,9 +15,11 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
+from ustar import runs
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import atomic_write_json, atomic_write_text
+from ustar.errors import UserError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODERS
 from ustar.provenance import code_provenance
@@ -26,25 +28,16 @@ from ustar.utils.build import build, to_plain
 log = logging.getLogger(__name__)
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A training config that cannot run; raised before any data or training work."""
 
 
-RUN_CHECKPOINTS = ("checkpoints/last.ckpt", "checkpoints/best.ckpt")  # a run folder's, in order
-
-
 def checkpoint_file(path: str | Path, what: str) -> Path:
-    """A checkpoint file, or a run folder's ``checkpoints/{last,best}.ckpt``."""
-    p = Path(path)
-    if p.is_dir():
-        for name in RUN_CHECKPOINTS:
-            if (p / name).is_file():
-                return p / name
-        raise ConfigError(f"{what}={path}: the folder has no checkpoints/last.ckpt; give a run "
-                          "folder of a finished training run or a .ckpt file")
-    if not p.is_file():
-        raise ConfigError(f"{what}={path}: no such checkpoint file or run folder")
-    return p
+    """`ustar.runs.checkpoint_file`, its error as a `ConfigError` (a key of this config)."""
+    try:
+        return runs.checkpoint_file(path, what)
+    except runs.RunError as err:
+        raise ConfigError(str(err)) from None
 
 
 def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
@@ -55,19 +48,13 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
     ``python train.py -m experiment=E8 seed=42,142 init_from=<the E7 multirun folder>``.
     """
     p = Path(path)
-    run_folder = any((p / n).is_file() for n in RUN_CHECKPOINTS)
-    if required is None or not p.is_dir() or run_folder:
+    if required is None or not p.is_dir() or runs.is_run_folder(p):
         return checkpoint_file(p, "init_from")
-    from ustar.eval.aggregate import AggregateError, find_runs
-
     try:
-        runs = [r for r in find_runs(p, unique=False) if r.variant == required]
-    except AggregateError as err:
+        found = [r for r in runs.find_runs(p, unique=False) if r.variant == required]
+    except runs.RunError as err:
         raise ConfigError(f"init_from={path}: {err}") from None
-    # finished: metrics.json is written after fit; last.ckpt alone may be a crashed or
-    # still-running run's
-    trained = [r for r in runs if (r.folder / "checkpoints/last.ckpt").is_file()
-               and (r.folder / "metrics.json").is_file()]
+    trained = [r for r in found if runs.is_finished(r.folder)]
     match = [r for r in trained if r.seed == seed]
     if len(match) != 1:
         found = sorted(r.seed for r in trained)
@@ -173,7 +160,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     schedule = validate(cfg)
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
     if cfg.get("torch_threads"):  # parallel jobs on one machine must not oversubscribe it
         torch.set_num_threads(int(cfg.torch_threads))
     L.seed_everything(int(cfg.seed), workers=True)
@@ -195,7 +182,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         callbacks.insert(0, schedule)
     trainer_spec = to_plain(cfg.trainer)
     trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
-    logger = TensorBoardLogger(save_dir=str(out), name="tensorboard", version="",
+    logger = TensorBoardLogger(save_dir=str(out), name=runs.TENSORBOARD_DIR, version="",
                                default_hp_metric=False)
     trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=logger)
 
@@ -209,7 +196,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         # "best" epoch would discard rollout and uncertainty stages); best.ckpt stays for users
     else:  # untrained variants still get a loadable checkpoint for eval.py
         trainer.strategy.connect(module)
-        trainer.save_checkpoint(out / "checkpoints" / "last.ckpt", weights_only=True)
+        trainer.save_checkpoint(out / runs.LAST_CHECKPOINT, weights_only=True)
     metrics: dict[str, Any] = {}
     # the test loop computes one-step metrics; run it on val too and rename the keys
     for split, loader in (("val", datamodule.val_dataloader()),
@@ -222,12 +209,12 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if init is not None:
         metrics["run/init_from"] = str(init)
     metrics.update(code_provenance())
-    atomic_write_json(out / "metrics.json", metrics)
-    log.info("metrics written to %s", out / "metrics.json")
+    atomic_write_json(out / runs.METRICS_FILE, metrics)
+    log.info("metrics written to %s", out / runs.METRICS_FILE)
     if cfg.eval:  # the full evaluation protocol (SPEC §4) into RUN_DIR/eval/
         from ustar.eval.run import evaluate_run
 
         evaluated = evaluate_run(out, to_plain(cfg.evaluation))
         metrics.update(evaluated)  # the protocol's values (every window) win
-        atomic_write_json(out / "metrics.json", metrics)
+        atomic_write_json(out / runs.METRICS_FILE, metrics)
     return metrics

@@ -8,6 +8,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from ustar.runs import EVAL_DIR
 from ustar.utils.build import to_plain
 
 log = logging.getLogger(__name__)
@@ -44,8 +45,8 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     out = None
     if cfg.get("subset") is not None or cfg.get("data") is not None:
         # a partial evaluation gets its own folder, so subset sweeps never collide
-        out = Path(cfg.run) / "eval" / ("subset=" + "+".join(subsets or []))
+        out = Path(cfg.run) / EVAL_DIR / ("subset=" + "+".join(subsets or []))
     metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out)
-    where = out or Path(cfg.run) / "eval"
+    where = out or Path(cfg.run) / EVAL_DIR
     print(f"evaluation written to {where} (report.md, metrics.json, figures/)")
     return metrics
