@@ -12,6 +12,7 @@ import time
 
 from ustar.data.generate import compose_dataset_config, generate_dataset, to_spec
 from ustar.data.generation import sim
+from ustar.frames import FT
 
 
 def bare_loop(spec: dict, episodes: int) -> float:
@@ -19,7 +20,7 @@ def bare_loop(spec: dict, episodes: int) -> float:
     fdm = sim.new_fdm(spec)
     with sim.quiet():
         fdm["ic/vt-kts"] = 100.0
-        fdm["ic/h-sl-ft"] = spec["trim"]["altitude_m"] / sim.FT
+        fdm["ic/h-sl-ft"] = spec["trim"]["altitude_m"] / FT
         fdm.run_ic()
         fdm["propulsion/set-running"] = -1
         fdm["simulation/do_simple_trim"] = 1

@@ -9,7 +9,6 @@ import pytest
 import torch
 from scipy import stats
 
-from ustar.eval.derivatives import finite_difference, state_derivatives, unwrap
 from ustar.eval.maneuver import maneuver_score, segment_totals, segments
 from ustar.eval.stats import (
     best_variant_per_seed,
@@ -19,6 +18,7 @@ from ustar.eval.stats import (
     spearman,
     summarize_table,
 )
+from ustar.metrics.derivatives import finite_difference, state_derivatives, unwrap
 from ustar.types import PSI_INDEX, STATE_DIM
 
 DT = 0.02

@@ -19,8 +19,6 @@ from ustar.data.px4.convert import (
     build_mapping,
     convert_dataset,
     convert_log,
-    euler_to_quaternion,
-    quaternion_to_euler,
 )
 from ustar.data.px4.fixtures import (
     FixtureLog,
@@ -30,6 +28,7 @@ from ustar.data.px4.fixtures import (
     write_fixture,
 )
 from ustar.data.px4.ulog_writer import ULogWriteError, ULogWriter
+from ustar.frames import euler_to_quaternion, quaternion_to_euler
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 START = 20_000_000  # conf/px4.yaml fixture.start_us

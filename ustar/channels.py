@@ -18,7 +18,20 @@ JSB_POSITION_NAMES: tuple[str, ...] = ("jsb_pos_n", "jsb_pos_e", "jsb_pos_d")
 STATE_DIM = len(STATE_NAMES)
 CONTROL_DIM = len(CONTROL_NAMES)
 WIND_DIM = len(WIND_NAMES)
-DYNAMIC_DIM = 6  # u v w p q r
+#: Channels of one network input sample: states, controls, wind (SPEC §2).
+INPUT_DIM = STATE_DIM + CONTROL_DIM + WIND_DIM
+
+#: State index groups, the only place they are spelled out (slices along the state axis).
+VELOCITY = slice(0, 3)       # u v w, body axes
+RATES = slice(3, 6)          # p q r, body axes
+DYNAMIC = slice(0, 6)        # the dynamic states d = (u, v, w, p, q, r)
+ATTITUDE = slice(6, 9)       # phi theta psi
+POSITION_SLICE = slice(9, 12)  # pos_n pos_e pos_d
+PSI_INDEX = STATE_NAMES.index("psi")
+NORTH_INDEX, EAST_INDEX, DOWN_INDEX = (STATE_NAMES.index(n) for n in ("pos_n", "pos_e", "pos_d"))
+#: States a network sees relative to the current sample (heading, position): contiguous.
+HEADING_RELATIVE = slice(PSI_INDEX, DOWN_INDEX + 1)
+DYNAMIC_DIM = DYNAMIC.stop
 
 #: Physical unit of every stored column (SPEC §1.1).
 UNITS: dict[str, str] = {
@@ -36,10 +49,8 @@ UNITS: dict[str, str] = {
 
 #: State groups for grouped RMSE in physical units (SPEC §4): name -> state indices.
 STATE_GROUPS: dict[str, tuple[int, ...]] = {
-    "velocity_mps": (0, 1, 2),
-    "rates_radps": (3, 4, 5),
-    "attitude_rad": (6, 7, 8),
-    "position_m": (9, 10, 11),
+    "velocity_mps": tuple(range(STATE_DIM))[VELOCITY],
+    "rates_radps": tuple(range(STATE_DIM))[RATES],
+    "attitude_rad": tuple(range(STATE_DIM))[ATTITUDE],
+    "position_m": tuple(range(STATE_DIM))[POSITION_SLICE],
 }
-PSI_INDEX = STATE_NAMES.index("psi")
-POSITION_SLICE = slice(9, 12)

@@ -8,16 +8,22 @@ import torch
 from torch import Tensor
 
 from ustar.channels import (  # noqa: F401  (re-exported: one import for models)
+    ATTITUDE,
     CONTROL_DIM,
     CONTROL_NAMES,
+    DOWN_INDEX,
+    DYNAMIC,
     DYNAMIC_DIM,
+    INPUT_DIM,
     JSB_POSITION_NAMES,
     POSITION_SLICE,
     PSI_INDEX,
+    RATES,
     STATE_DIM,
     STATE_GROUPS,
     STATE_NAMES,
     UNITS,
+    VELOCITY,
     WIND_DIM,
     WIND_NAMES,
 )

@@ -16,9 +16,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from ustar.data.episodes import Episode
-from ustar.types import CONTROL_DIM, STATE_DIM, WIND_DIM, Window
-
-CHANNELS = STATE_DIM + CONTROL_DIM + WIND_DIM
+from ustar.types import CONTROL_DIM, STATE_DIM, Window
 
 
 def stack_episodes(episodes: Sequence[Episode]) -> tuple[Tensor, Tensor]:

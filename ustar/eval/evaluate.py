@@ -21,19 +21,24 @@ from torch import Tensor
 
 from ustar.data.episodes import Episode
 from ustar.data.windows import WindowDataset
-from ustar.eval.derivatives import state_derivatives
 from ustar.eval.maneuver import maneuver_score, segments
 from ustar.eval.stats import spearman
 from ustar.metrics import regression_metrics
+from ustar.metrics.derivatives import state_derivatives
 from ustar.metrics.functional import coverage_curve, nominal_levels
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
 from ustar.types import (
+    ATTITUDE,
+    DYNAMIC,
     DYNAMIC_DIM,
     JSB_POSITION_NAMES,
     POSITION_SLICE,
+    PSI_INDEX,
+    RATES,
     STATE_GROUPS,
     STATE_NAMES,
+    VELOCITY,
     Window,
 )
 
@@ -106,9 +111,10 @@ def diverged_mask(pred: np.ndarray, truth: np.ndarray, limits: dict[str, float])
     """
     bad = ~np.isfinite(pred).all(axis=-1)
     with np.errstate(invalid="ignore"):
-        bad |= (np.abs(pred[..., 0:3]) > limits["max_abs_velocity_mps"]).any(axis=-1)
-        bad |= (np.abs(pred[..., 3:6]) > limits["max_abs_rate_radps"]).any(axis=-1)
-        bad |= (np.abs(pred[..., 6:8]) > limits["max_abs_phi_theta_rad"]).any(axis=-1)
+        bad |= (np.abs(pred[..., VELOCITY]) > limits["max_abs_velocity_mps"]).any(axis=-1)
+        bad |= (np.abs(pred[..., RATES]) > limits["max_abs_rate_radps"]).any(axis=-1)
+        phi_theta = slice(ATTITUDE.start, PSI_INDEX)
+        bad |= (np.abs(pred[..., phi_theta]) > limits["max_abs_phi_theta_rad"]).any(axis=-1)
         dist = np.linalg.norm(pred[..., POSITION_SLICE] - truth[..., POSITION_SLICE], axis=-1)
         bad |= dist > limits["max_position_error_m"]
     return bad
@@ -311,10 +317,10 @@ def gate_statistics(pred: dict[str, np.ndarray], dt: float, prefix: str) -> dict
     out: dict[str, float] = {}
     wind_mag = np.linalg.norm(pred["wind"], axis=1)
     high = wind_mag > np.median(wind_mag)
-    true_deriv = (pred["target"][:, :DYNAMIC_DIM] - pred["x"][:, :DYNAMIC_DIM]) / dt
+    true_deriv = (pred["target"][:, DYNAMIC] - pred["x"][:, DYNAMIC]) / dt
     mismatch = np.abs(pred["physics_raw"] - true_deriv)
     phys, resid = np.abs(pred["physics"]).mean(0), np.abs(pred["residual"]).mean(0)
-    for i, n in enumerate(STATE_NAMES[:DYNAMIC_DIM]):
+    for i, n in enumerate(STATE_NAMES[DYNAMIC]):
         out[f"{prefix}gate_mean_{n}"] = float(g[:, i].mean())
         out[f"{prefix}gate_sd_{n}"] = float(g[:, i].std(ddof=1)) if len(g) > 1 else math.nan
         out[f"{prefix}gate_min_{n}"] = float(g[:, i].min())

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from ustar.channels import STATE_NAMES
-from ustar.eval.derivatives import finite_difference
+from ustar.metrics.derivatives import finite_difference
 
 __all__ = ["maneuver_score", "segment_totals", "segments"]
 

@@ -55,7 +55,7 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
         r = _pick(wind, fig_cfg["ood_wind_episode"])
         ep = r.episode
         states_fig(r, "fig04_ood_wind_prediction.png", f"Wind-OOD episode {ep.id}")
-        from ustar.eval.derivatives import state_derivatives
+        from ustar.metrics.derivatives import state_derivatives
 
         k = slice(r.episode.length - len(r.one_step[~np.isnan(r.one_step[:, 0])]), None)
         save(figures.plot_derivatives, "fig06_derivatives.png", ep.t[k],

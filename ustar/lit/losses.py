@@ -20,21 +20,10 @@ import math
 import torch
 from torch import Tensor
 
-from ustar.data.normalization import EAST, NORTH, rotate_ne, with_ne
-from ustar.eval.derivatives import finite_difference
-from ustar.types import PSI_INDEX
+from ustar.frames import heading_error
+from ustar.metrics.derivatives import finite_difference
 
 TERMS = ("mse", "rollout", "nll", "deriv")
-
-
-def heading_error(pred: Tensor, target: Tensor, current: Tensor) -> Tensor:
-    """pred - target with the horizontal position error in the heading frame of `current`.
-
-    Shapes: pred, target (B, ..., 12); current (B, 12).
-    """
-    err = pred - target
-    psi = current[:, PSI_INDEX].reshape(-1, *([1] * (err.dim() - 2)))
-    return with_ne(err, *rotate_ne(err[..., NORTH], err[..., EAST], psi), at=NORTH)
 
 
 def mse(pred: Tensor, target: Tensor, scale: Tensor, current: Tensor | None = None) -> Tensor:

@@ -28,19 +28,13 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from ustar.data.normalization import (
-    Statistics,
-    apply_increment,
-    heading_frame,
-    ned_marginal_std,
-)
+from ustar.data.normalization import Statistics
+from ustar.frames import apply_increment, heading_frame, ned_marginal_std
 from ustar.nn.encoders import make_encoder
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
-from ustar.types import CONTROL_DIM, DYNAMIC_DIM, PSI_INDEX, STATE_DIM, WIND_DIM, Prediction
+from ustar.types import DYNAMIC, DYNAMIC_DIM, INPUT_DIM, PSI_INDEX, STATE_DIM, Prediction
 from ustar.utils.build import build
-
-INPUT_DIM = STATE_DIM + CONTROL_DIM + WIND_DIM
 
 
 class Normalizer(nn.Module):
@@ -176,19 +170,19 @@ class NextStatePredictor(nn.Module):
             delta = self.norm.delta_mean + self.head(feats) * self.norm.delta_std
             mean = apply_increment(x, delta)
         else:
-            d = x[:, :DYNAMIC_DIM]
-            F = (rk4_step(self.physics, x, c, w, self.dt)[:, :DYNAMIC_DIM] - d) / self.dt
+            d = x[:, DYNAMIC]
+            F = (rk4_step(self.physics, x, c, w, self.dt)[:, DYNAMIC] - d) / self.dt
             drift = F
             if self.head is not None:
                 assert feats is not None
-                scale = self.norm.delta_std[:DYNAMIC_DIM] / self.dt  # derivative units
+                scale = self.norm.delta_std[DYNAMIC] / self.dt  # derivative units
                 r = self.head(feats) * scale
                 lam = torch.ones((), device=x.device) if self.log_lambda is None else (
                     self.log_lambda.exp())
                 if self.gate is not None and not self.gate_fixed:
                     assert self.log_lambda is not None
-                    gate_in = torch.cat([feats, F / scale, (d - self.norm.state_mean[:6])
-                                         / self.norm.state_std[:6]], dim=-1)
+                    gate_in = torch.cat([feats, F / scale, (d - self.norm.state_mean[DYNAMIC])
+                                         / self.norm.state_std[DYNAMIC]], dim=-1)
                     g = self.gate(gate_in)
                 else:
                     g = torch.ones_like(r)

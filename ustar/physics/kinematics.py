@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from ustar.types import DYNAMIC_DIM, STATE_DIM
+from ustar.types import ATTITUDE, DYNAMIC, DYNAMIC_DIM, POSITION_SLICE, RATES, STATE_DIM, VELOCITY
 
 # Basis of `_basis`: cos(phi, theta, psi, 0), sin(phi, theta, psi, 0), 1/cos(theta).
 _B = {name: i for i, name in enumerate(("cf", "ct", "cp", "one", "sf", "st", "sp", "zero", "ict"))}
@@ -195,18 +195,18 @@ def kinematic_step(
         batch = torch.broadcast_shapes(state.shape[:-1], next_dynamic.shape[:-1])
         state = state.expand(*batch, STATE_DIM)
         next_dynamic = next_dynamic.expand(*batch, DYNAMIC_DIM)
-    euler0, pos0 = state[..., 6:9], state[..., 9:12]
+    euler0, pos0 = state[..., ATTITUDE], state[..., POSITION_SLICE]
     # R(x_k) @ (u, v, w)_k and E(x_k) @ (p, q, r)_k in one product
     mats0 = attitude_matrices(euler0, ("R", "E"))  # (..., 2, 3, 3)
-    vec0 = state[..., 0:6].unflatten(-1, (2, 3)).unsqueeze(-1)  # (uvw, pqr)
+    vec0 = state[..., DYNAMIC].unflatten(-1, (2, 3)).unsqueeze(-1)  # (uvw, pqr)
     vel0, rate0 = (mats0 @ vec0).squeeze(-1).unbind(-2)
     predictor = torch.add(euler0, rate0, alpha=dt)
     if attitude_scheme == "euler":
         euler1 = predictor
     else:
-        rate1 = euler_rates(predictor, next_dynamic[..., 3:6])
+        rate1 = euler_rates(predictor, next_dynamic[..., RATES])
         euler1 = torch.add(euler0, rate0 + rate1, alpha=0.5 * dt)
-    vel1 = ned_velocity(euler1, next_dynamic[..., 0:3])
+    vel1 = ned_velocity(euler1, next_dynamic[..., VELOCITY])
     pos1 = torch.add(pos0, vel0 + vel1, alpha=0.5 * dt)
     return torch.cat((next_dynamic, euler1, pos1), dim=-1)
 

@@ -23,7 +23,17 @@ from torch import Tensor, nn
 from ustar.physics.aero import AERO_COEFFICIENTS, SurfaceMap, aero_forces_moments
 from ustar.physics.atmosphere import isa_density
 from ustar.physics.kinematics import _check_last_dim, attitude_matrices, body_to_ned
-from ustar.types import CONTROL_DIM, STATE_DIM, WIND_DIM
+from ustar.types import (
+    ATTITUDE,
+    CONTROL_DIM,
+    DOWN_INDEX,
+    DYNAMIC,
+    POSITION_SLICE,
+    RATES,
+    STATE_DIM,
+    VELOCITY,
+    WIND_DIM,
+)
 
 #: Steady-state propeller model constants (see `C172Prior.thrust`).
 THRUST_COEFFICIENTS: tuple[str, ...] = (
@@ -195,7 +205,8 @@ class C172Prior(nn.Module):
     def density(self, state: Tensor) -> Tensor:
         """Air density [kg/m^3] for each state; shape (...,)."""
         if self.density_follows_pos_d:
-            return isa_density(self.density_altitude_m - state[..., 11], **self.isa).to(state)
+            altitude = self.density_altitude_m - state[..., DOWN_INDEX]
+            return isa_density(altitude, **self.isa).to(state)
         return state.new_full(state.shape[:-1], self.nominal_density)
 
     def thrust(self, throttle: Tensor, airspeed: Tensor, density: Tensor) -> Tensor:
@@ -224,15 +235,15 @@ class C172Prior(nn.Module):
             ``aero_force``, ``aero_moment``, ``thrust_force``, ``thrust_moment`` (each
             (..., 3)), ``air_velocity`` (..., 3), ``density`` (...,).
         """
-        euler = state[..., 6:9]
+        euler = state[..., ATTITUDE]
         rot = body_to_ned(euler[..., 0], euler[..., 1], euler[..., 2])  # (..., 3, 3)
         wind_body = (rot.transpose(-1, -2) @ wind.unsqueeze(-1)).squeeze(-1)
-        air_velocity = state[..., 0:3] - wind_body  # relative airflow
+        air_velocity = state[..., VELOCITY] - wind_body  # relative airflow
         density = self.density(state)
         c = self.coefficient_dict()
         surfaces = self.surfaces(control)
         force_a, moment_rp = aero_forces_moments(
-            c, air_velocity, state[..., 3:6], surfaces, density,
+            c, air_velocity, state[..., RATES], surfaces, density,
             **self.geometry,
         )
         offset_a = self.aero_rp_offset.expand_as(force_a)
@@ -324,13 +335,13 @@ class C172Prior(nn.Module):
         per_force = torch.cat((eye / mass, inertia_inv @ skew_a))  # (6, 3): F_aero -> accel
         for n, (i, _j, _, _, sign) in enumerate(_TW2B_TERMS):  # F_aero_i += sign T_ij L_j
             eom[0:6, col["tw2b_loads"] + n] = sign * per_force[:, i]
-        eom[3:6, col["loads"] + 3 : col["loads"] + 6] = inertia_inv
-        eom[0:3, col["w_x_v"] : col["w_x_v"] + 3] = -eye
-        eom[3:6, col["w_x_jw"] : col["w_x_jw"] + 3] = -inertia_inv
+        eom[RATES, col["loads"] + 3 : col["loads"] + 6] = inertia_inv
+        eom[VELOCITY, col["w_x_v"] : col["w_x_v"] + 3] = -eye
+        eom[RATES, col["w_x_jw"] : col["w_x_jw"] + 3] = -inertia_inv
         # R^T (0, 0, g) is g times R's last row (entries 6-8 of the flattened matrices)
-        eom[0:3, col["attitude"] + 6 : col["attitude"] + 9] = self.gravity_mps2 * eye
-        eom[6:9, col["kin"] + 3 : col["kin"] + 6] = eye  # E omega
-        eom[9:12, col["kin"] : col["kin"] + 3] = eye  # R uvw
+        eom[VELOCITY, col["attitude"] + 6 : col["attitude"] + 9] = self.gravity_mps2 * eye
+        eom[ATTITUDE, col["kin"] + 3 : col["kin"] + 6] = eye  # E omega
+        eom[POSITION_SLICE, col["kin"] : col["kin"] + 3] = eye  # R uvw
         # per newton of thrust along body x: force / m and moment (r_t x e_x) through J^-1
         thrust_dir = torch.zeros(12, **kw)
         thrust_dir[0] = 1.0 / mass
@@ -424,9 +435,9 @@ class C172Prior(nn.Module):
         # Attitude: (R uvw, E omega) in one product, then R^T wind. (Every tensor here stays
         # under 32768 elements at batch 256: a larger one starts the thread pool, which costs
         # more than it saves at this size.)
-        uvw, omega = state[..., 0:3], state[..., 3:6]
-        mats = attitude_matrices(state[..., 6:9], ("R", "E"))  # (..., 2, 3, 3)
-        kin = (mats @ state[..., 0:6].view(*batch, 2, 3, 1)).view(*batch, 6)
+        uvw, omega = state[..., VELOCITY], state[..., RATES]
+        mats = attitude_matrices(state[..., ATTITUDE], ("R", "E"))  # (..., 2, 3, 3)
+        kin = (mats @ state[..., DYNAMIC].view(*batch, 2, 3, 1)).view(*batch, 6)
         air = uvw - (wind.unsqueeze(-2) @ mats[..., 0, :, :]).view(*batch, 3)  # v - R^T wind
 
         # Surface paths: clip the commands, zero-centred scales, bias, actuator clips.

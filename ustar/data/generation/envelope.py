@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-KT = 1852.0 / 3600.0
+from ustar.channels import ATTITUDE, DOWN_INDEX, STATE_NAMES, VELOCITY
+from ustar.frames import KT, dcm_ned_to_body
 
 
 class EnvelopeError(RuntimeError):
@@ -15,10 +16,8 @@ class EnvelopeError(RuntimeError):
 
 def air_data(states: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angle of attack [rad] and true airspeed [m/s] from the states and the NED wind."""
-    from ustar.data.generation.sim import dcm_ned_to_body
-
-    rot = dcm_ned_to_body(states[:, 6], states[:, 7], states[:, 8])      # (T, 3, 3)
-    air = states[:, 0:3] - np.einsum("tij,tj->ti", rot, wind)            # body, air-relative
+    rot = dcm_ned_to_body(*states[:, ATTITUDE].T)                      # (T, 3, 3)
+    air = states[:, VELOCITY] - np.einsum("tij,tj->ti", rot, wind)     # body, air-relative
     return np.arctan2(air[:, 2], air[:, 0]), np.linalg.norm(air, axis=1)
 
 
@@ -32,11 +31,12 @@ def check(spec: dict[str, Any], params: dict[str, Any], states: np.ndarray,
         k = int(np.argmin(np.isfinite(states).all(axis=1)))
         raise EnvelopeError(f"{name}: non-finite state at t={k * spec['dt']:.2f} s")
     alpha, vt = air_data(states, wind)
-    altitude = spec["trim"]["altitude_m"] - states[:, 11]
+    altitude = spec["trim"]["altitude_m"] - states[:, DOWN_INDEX]
     checks = [("alpha_deg", np.degrees(alpha), env["alpha_deg"]),
               ("airspeed_kt", vt / KT, env["airspeed_kt"]),
               ("altitude_m", altitude, env["altitude_m"]),
-              ("max_abs_phi_deg", np.abs(np.degrees(states[:, 6])), [0.0, env["max_abs_phi_deg"]])]
+              ("max_abs_phi_deg", np.abs(np.degrees(states[:, STATE_NAMES.index("phi")])),
+               [0.0, env["max_abs_phi_deg"]])]
     for label, values, (lo, hi) in checks:
         bad = (values < lo) | (values > hi)
         if bad.any():

@@ -17,14 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from ustar.channels import CONTROL_NAMES, STATE_NAMES
+from ustar.channels import CONTROL_NAMES, POSITION_SLICE, PSI_INDEX, STATE_NAMES, VELOCITY
 from ustar.data.generation import actuators, envelope, maneuvers, massprops, noise, sampling
 from ustar.data.generation.wind import ou_wind
-
-FT = 0.3048                 # m per ft
-KT = 1852.0 / 3600.0        # m/s per kt
-WGS84_A = 6378137.0         # m (JSBSim's ellipsoid is WGS84)
-WGS84_F = 1.0 / 298.257223563
+from ustar.frames import FT, dcm_ned_to_body, geodetic_to_ned
 
 #: JSBSim properties read every sample (fps, rad, rad/s, geodetic), in this order
 READ = ("velocities/u-fps", "velocities/v-fps", "velocities/w-fps",
@@ -115,36 +111,6 @@ def mass_reference(spec: dict[str, Any]) -> massprops.MassReference:
 def n_samples(spec: dict[str, Any]) -> int:
     """Samples per episode: t = 0, dt, ..., episode_s."""
     return round(float(spec["episode_s"]) / float(spec["dt"])) + 1
-
-
-def dcm_ned_to_body(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation from NED to body axes (3-2-1 Euler angles)."""
-    cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                              np.cos(psi), np.sin(psi))
-    return np.stack([
-        np.stack([ct * cp, ct * sp, -st], -1),
-        np.stack([sf * st * cp - cf * sp, sf * st * sp + cf * cp, sf * ct], -1),
-        np.stack([cf * st * cp + sf * sp, cf * st * sp - sf * cp, cf * ct], -1),
-    ], -2)
-
-
-def geodetic_to_ned(lat: np.ndarray, lon: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """(T, 3) local NED position [m] relative to the first sample, along the WGS84 surface.
-
-    North and east are arc lengths (meridian and prime-vertical radii at the mid-point of
-    each sample interval, plus altitude), down is minus the altitude change: the frame in
-    which integrating the NED velocity gives the position (no tangent-plane curvature drop,
-    which would be about 0.3 m after 2 km).
-    """
-    e2 = WGS84_F * (2.0 - WGS84_F)
-    lat_m, h_m = 0.5 * (lat[1:] + lat[:-1]), 0.5 * (h[1:] + h[:-1])
-    w = np.sqrt(1.0 - e2 * np.sin(lat_m) ** 2)
-    r_meridian = WGS84_A * (1.0 - e2) / w**3
-    r_normal = WGS84_A / w
-    steps = np.stack([(r_meridian + h_m) * np.diff(lat),
-                      (r_normal + h_m) * np.cos(lat_m) * np.diff(lon),
-                      -np.diff(h)], axis=1)
-    return np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
 
 
 def _trim(fdm: Any, spec: dict[str, Any], params: dict[str, Any], rho_scale: float,
@@ -346,13 +312,13 @@ def simulate_episode(spec: dict[str, Any], episode_id: int,
     raw, extra = _fly(fdm, episode_id, t, written, wind / FT, rho_scale, r_gas, extra_reads)
 
     cols: dict[str, np.ndarray] = {"t": t}
-    states = np.empty((T, 12))
-    states[:, 0:3] = raw[:, 0:3] * FT
-    states[:, 3:8] = raw[:, 3:8]
-    states[:, 8] = np.unwrap(raw[:, 8])
+    states = np.empty((T, len(STATE_NAMES)))  # raw columns are in READ order
+    states[:, VELOCITY] = raw[:, 0:3] * FT
+    states[:, VELOCITY.stop:PSI_INDEX] = raw[:, 3:8]  # p q r phi theta
+    states[:, PSI_INDEX] = np.unwrap(raw[:, 8])
     v_ned = raw[:, 9:12] * FT
     # kinematic position: trapezoidal integration of the NED velocity
-    states[:, 9:12] = np.concatenate(
+    states[:, POSITION_SLICE] = np.concatenate(
         [np.zeros((1, 3)), np.cumsum(0.5 * dt * (v_ned[1:] + v_ned[:-1]), axis=0)])
     jsb = geodetic_to_ned(raw[:, 12], raw[:, 13], raw[:, 14] * FT)
     cols.update({n: states[:, i] for i, n in enumerate(STATE_NAMES)})

@@ -30,6 +30,7 @@ from ustar.data.episodes import (
     sha256_file,
     write_episode,
 )
+from ustar.frames import quaternion_to_dcm, quaternion_to_euler
 
 HEADER_SIZE = 16
 MAGIC = b"ULog\x01\x12\x35"
@@ -39,36 +40,6 @@ TORQUE_KEYS = ("trq_r", "trq_p", "trq_y")
 
 class ConversionError(RuntimeError):
     """A log cannot be converted; the message names the file, what is wrong and the fix."""
-
-
-# -- rotations ----------------------------------------------------------------------------
-def euler_to_quaternion(euler: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles (T, 3) [phi, theta, psi] -> unit quaternions (T, 4) [w, x, y, z]."""
-    h = 0.5 * np.asarray(euler, dtype=np.float64)
-    cr, sr = np.cos(h[:, 0]), np.sin(h[:, 0])
-    cp, sp = np.cos(h[:, 1]), np.sin(h[:, 1])
-    cy, sy = np.cos(h[:, 2]), np.sin(h[:, 2])
-    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], 1)
-
-
-def quaternion_to_dcm(q: np.ndarray) -> np.ndarray:
-    """Quaternions (T, 4) [w, x, y, z], body FRD -> NED, to rotation matrices (T, 3, 3)."""
-    w, x, y, z = (q[:, i] for i in range(4))
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)  # fmt: skip
-
-
-def quaternion_to_euler(q: np.ndarray) -> np.ndarray:
-    """Quaternions (T, 4) [w, x, y, z] -> ZYX Euler angles (T, 3), psi wrapped to (-pi, pi]."""
-    w, x, y, z = (q[:, i] for i in range(4))
-    phi = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    theta = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    psi = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([phi, theta, psi], 1)
 
 
 # -- actuator mapping ---------------------------------------------------------------------

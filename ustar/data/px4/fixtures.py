@@ -22,14 +22,11 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
+from ustar.channels import CONTROL_NAMES, RATES, STATE_NAMES, VELOCITY, WIND_NAMES
 from ustar.data.episodes import Episode
-from ustar.data.px4.convert import (
-    euler_to_quaternion,
-    quaternion_to_dcm,
-    surface_matrix,
-)
+from ustar.data.px4.convert import surface_matrix
 from ustar.data.px4.ulog_writer import ULogWriter, field_dtype
+from ustar.frames import euler_to_quaternion, quaternion_to_dcm
 
 GRAVITY_MPS2 = 9.80665
 
@@ -139,7 +136,7 @@ def episode_topics(episode: Episode, cfg: DictConfig,
     # Local position: NED velocity = R(body->NED) body velocity.
     euler = np.stack([s["phi"], s["theta"], s["psi"]], 1)
     dcm = quaternion_to_dcm(euler_to_quaternion(euler))  # (T, 3, 3) body -> NED
-    v_ned = np.einsum("tij,tj->ti", dcm, episode.states[:, 0:3])
+    v_ned = np.einsum("tij,tj->ti", dcm, episode.states[:, VELOCITY])
     pos = np.stack([s["pos_n"], s["pos_e"], s["pos_d"]], 1)
     t, lp = rows("vehicle_local_position", "local_position")
     for name, col in zip(("x", "y", "z"), _sample(t_ep, pos, t).T):
@@ -158,7 +155,7 @@ def episode_topics(episode: Episode, cfg: DictConfig,
     topics["vehicle_attitude"] = {0: att}
 
     t, rat = rows("vehicle_angular_velocity", "rates")
-    rat["xyz"] = _sample(t_ep, episode.states[:, 3:6], t)
+    rat["xyz"] = _sample(t_ep, episode.states[:, RATES], t)
     topics["vehicle_angular_velocity"] = {0: rat}
 
     # Servos: u = pinv(E_n) (torque commands) + trim, the inverse of the converter's mapping.
