@@ -57,8 +57,10 @@ def test_e1_is_evaluated_without_training(cfg) -> None:
 def test_e5_stages_set_parameters_losses_and_horizon(cfg) -> None:
     c = cfg("experiment=E5", "budget.epoch_scale=0.05")  # 3 4 2 2 2 1 epochs
     module: DynamicsModule = build(c.model)
-    schedule = validate(c)
+    plan = validate(c)
+    schedule = plan.schedule
     assert isinstance(schedule, StageSchedule)
+    assert plan.horizon == 8 and plan.init is None and plan.resume is None
     assert schedule.epochs == [3, 4, 2, 2, 2, 1]
     expected = [  # (stage index, trainable groups, loss terms, horizon, gate fixed)
         (0, {"encoder", "head"}, {"mse"}, 1, True),
@@ -288,8 +290,8 @@ def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize(("override", "message"), [
-    ("model.net.encoder.name=lstm", "is not known"),
-    ("trainer.max_epochs=99", "add up to 100 epochs"),
+    ("model.net.encoder._target_=torch.nn.LSTM", "is not a known encoder"),
+    ("+trainer.max_epochs=99", "the stage schedule sets the epochs"),
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
     ("schedule.stages.0.epochs=0", "must be >= 1"),

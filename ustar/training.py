@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import atomic_write_json, atomic_write_text
 from ustar.errors import UserError
 from ustar.lit.dynamics import DynamicsModule
-from ustar.nn.encoders import ENCODERS
+from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS
 from ustar.provenance import code_provenance
 from ustar.utils.build import build, to_plain
 
@@ -96,30 +97,46 @@ def check_stages_against_model(schedule: StageSchedule, net: DictConfig) -> None
         if stage["loss"].get("nll") and not has["variance"]:
             raise ConfigError(f"{name} uses the 'nll' loss, which needs a variance head "
                               "(model/uncertainty=gaussian)")
-        if stage["loss"].get("deriv") and int(stage.get("horizon", 1)) < 2:
-            raise ConfigError(f"{name} uses the 'deriv' loss, which needs horizon >= 2")
 
 
-def validate(cfg: DictConfig) -> StageSchedule | None:
-    """Check everything that would otherwise fail late: raises ConfigError with the fix."""
+@dataclass(frozen=True)
+class Plan:
+    """What `validate` resolved from a config, so `run` resolves nothing twice.
+
+    Attributes:
+        schedule: the stage schedule, or None for untrained variants (E1).
+        horizon: the longest training rollout (1 without a schedule): the targets served.
+        init: the checkpoint to start from (``init_from``), or None.
+        resume: the checkpoint to resume (``ckpt_path``), or None.
+    """
+
+    schedule: StageSchedule | None
+    horizon: int
+    init: Path | None
+    resume: Path | None
+
+
+def validate(cfg: DictConfig) -> Plan:
+    """Check everything that would otherwise fail late; raises ConfigError with the fix."""
     encoder = cfg.model.net.get("encoder")
-    if encoder is not None and encoder.get("name") not in ENCODERS:
-        raise ConfigError(f"model.net.encoder.name={encoder.get('name')!r} is not known; "
-                          f"choose one of {sorted(ENCODERS)} (model/encoder=<name>)")
+    if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
+        raise ConfigError(f"model.net.encoder._target_={encoder.get('_target_')!r} is not a "
+                          f"known encoder; choose model/encoder=<{'|'.join(ENCODERS)}> "
+                          "(ustar.nn.encoders.ENCODERS lists them)")
+    if cfg.trainer.get("max_epochs") is not None:
+        raise ConfigError(f"trainer.max_epochs={cfg.trainer.max_epochs}: the stage schedule "
+                          "sets the epochs (the sum of schedule.stages.*.epochs, scaled by "
+                          "budget.epoch_scale); remove it and change those instead")
     init_from = cfg.get("init_from")
     needs = cfg.get("init_required")
     if needs and init_from is None:
         raise ConfigError(f"{cfg.name} starts from a trained {needs} run: train it first "
                           f"(python train.py experiment={needs}) and pass init_from=<its run "
                           "folder or checkpoint>")
-    if init_from is not None:
-        init_checkpoint(init_from, needs, int(cfg.seed))
+    init = None if init_from is None else init_checkpoint(init_from, needs, int(cfg.seed))
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
-    if schedule is not None and schedule.nominal_epochs != int(cfg.trainer.max_epochs):
-        raise ConfigError(f"the stages of schedule add up to {schedule.nominal_epochs} epochs "
-                          f"but trainer.max_epochs={cfg.trainer.max_epochs}; make them equal")
     gen = cfg.data.generator
     samples = round(float(gen.episode_s) / float(gen.dt)) + 1
     horizon = schedule.max_horizon if schedule is not None else 1
@@ -128,9 +145,8 @@ def validate(cfg: DictConfig) -> StageSchedule | None:
                           f"{int(cfg.data.history) + horizon} samples, but an episode of "
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
                           "data.generator.episode_s")
-    if cfg.ckpt_path is not None:
-        checkpoint_file(cfg.ckpt_path, "ckpt_path")
-    return schedule
+    resume = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
+    return Plan(schedule, horizon, init, resume)
 
 
 def load_weights(module: DynamicsModule, path: Path) -> None:
@@ -157,25 +173,23 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
-    schedule = validate(cfg)
+    plan = validate(cfg)
+    schedule = plan.schedule
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
     if cfg.get("torch_threads"):  # parallel jobs on one machine must not oversubscribe it
         torch.set_num_threads(int(cfg.torch_threads))
     L.seed_everything(int(cfg.seed), workers=True)
-    horizon = schedule.max_horizon if schedule is not None else 1
-    datamodule = make_datamodule(cfg, horizon)
+    datamodule = make_datamodule(cfg, plan.horizon)
     module: DynamicsModule = build(cfg.model)
     datamodule.prepare_data()
     datamodule.setup("fit")
     assert datamodule.stats is not None
     module.net.norm.set(datamodule.stats)
-    init = None
-    if cfg.init_from is not None:
-        init = init_checkpoint(cfg.init_from, cfg.get("init_required"), int(cfg.seed))
-        log.info("starting from the weights of %s", init)
-        load_weights(module, init)
+    if plan.init is not None:
+        log.info("starting from the weights of %s", plan.init)
+        load_weights(module, plan.init)
 
     callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
     if schedule is not None:
@@ -189,8 +203,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     timing: dict[str, float] = {}
     if schedule is not None:
         start = time.perf_counter()
-        ckpt = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
+        trainer.fit(module, datamodule=datamodule, ckpt_path=plan.resume, weights_only=True)
         timing["train_s"] = time.perf_counter() - start
         # the model after its whole schedule is what is tested and evaluated (a one-step
         # "best" epoch would discard rollout and uncertainty stages); best.ckpt stays for users
@@ -206,8 +219,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics.update({f"time/{k}": v for k, v in timing.items()})
     metrics["run/name"] = str(cfg.name)
     metrics["run/seed"] = int(cfg.seed)
-    if init is not None:
-        metrics["run/init_from"] = str(init)
+    if plan.init is not None:
+        metrics["run/init_from"] = str(plan.init)
     metrics.update(code_provenance())
     atomic_write_json(out / runs.METRICS_FILE, metrics)
     log.info("metrics written to %s", out / runs.METRICS_FILE)

@@ -5,4 +5,3 @@ defaults:
   - override /schedule: none
 name: E1
 train: false
-trainer: {max_epochs: 0}

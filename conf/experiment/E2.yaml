@@ -4,4 +4,3 @@ defaults:
   - override /model/encoder: gru
   - override /schedule: two_stage
 name: E2
-trainer: {max_epochs: 100}

@@ -5,4 +5,3 @@ defaults:
   - override /model/encoder: gru
   - override /schedule: two_stage
 name: E3
-trainer: {max_epochs: 100}

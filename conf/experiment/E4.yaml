@@ -6,4 +6,3 @@ defaults:
   - override /model/gate: sigmoid
   - override /schedule: two_stage
 name: E4
-trainer: {max_epochs: 100}

@@ -7,4 +7,3 @@ defaults:
   - override /model/uncertainty: gaussian
   - override /schedule: six_stage
 name: E5
-trainer: {max_epochs: 280}   # = 60+80+40+40+40+20, checked against the schedule

@@ -4,4 +4,3 @@ defaults:
   - override /model/encoder: fno
   - override /schedule: operator
 name: E6
-trainer: {max_epochs: 45}

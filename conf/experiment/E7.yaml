@@ -5,4 +5,3 @@ defaults:
   - override /model/encoder: fno
   - override /schedule: operator
 name: E7
-trainer: {max_epochs: 45}

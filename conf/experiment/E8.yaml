@@ -8,4 +8,3 @@ defaults:
   - override /schedule: finetune
 name: E8
 init_required: E7   # init_from=E7_RUN_DIR is mandatory
-trainer: {max_epochs: 10}

@@ -1,7 +1,6 @@
 _target_: lightning.Trainer
 accelerator: auto
 devices: 1
-max_epochs: 100                 # set by each experiment; must equal the schedule's epochs
 max_steps: -1                   # a step budget (tests use it to cut a run short)
 gradient_clip_val: 1.0          # rollout training back-propagates through many steps
 deterministic: true             # same seed, same metrics on CPU

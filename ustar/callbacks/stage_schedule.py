@@ -54,6 +54,9 @@ class StageSchedule(L.Callback):
                                  f"{stage.get('epochs')} must be >= 1")
             if int(stage.get("horizon", 1)) < 1:
                 raise ValueError(f"stage {i}: horizon={stage.get('horizon')} must be >= 1")
+            if (stage.get("loss") or {}).get("deriv") and int(stage.get("horizon", 1)) < 2:
+                raise ValueError(f"stage {i} ({stage.get('name')}) uses the 'deriv' loss, "
+                                 "which needs horizon >= 2")
             for group in stage.get("train", ["all"]):
                 if group not in GROUPS and group not in ALIASES:
                     raise ValueError(f"stage {i} ({stage.get('name')}): unknown parameter "
@@ -65,11 +68,6 @@ class StageSchedule(L.Callback):
         self.epoch_scale = float(epoch_scale)
         self.epochs = [scaled_epochs(int(s["epochs"]), self.epoch_scale) for s in stages]
         self.applied: list[int] = []
-
-    @property
-    def nominal_epochs(self) -> int:
-        """Sum of the configured (unscaled) epochs."""
-        return sum(int(s["epochs"]) for s in self.stages)
 
     @property
     def total_epochs(self) -> int:
@@ -111,12 +109,6 @@ class StageSchedule(L.Callback):
             for group in trainer.optimizers[0].param_groups:
                 group["lr"] = group["base_lr"] * scale
         return index
-
-    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
-        """Check the schedule against the trainer before any training starts."""
-        if stage == "fit" and trainer.max_epochs != self.total_epochs:
-            raise ValueError(f"the stage schedule runs {self.total_epochs} epochs but "
-                             f"trainer.max_epochs={trainer.max_epochs}; make them agree")
 
     def on_sanity_check_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Apply the stage of the (possibly resumed) start epoch before the sanity check.

@@ -23,7 +23,7 @@ from ustar.data.episodes import Episode
 from ustar.data.windows import WindowDataset
 from ustar.eval.maneuver import maneuver_score, segments
 from ustar.eval.stats import spearman
-from ustar.metrics import regression_metrics
+from ustar.metrics import regression_metrics, z_scored
 from ustar.metrics.derivatives import state_derivatives
 from ustar.metrics.functional import coverage_curve, nominal_levels
 from ustar.models.predictor import NextStatePredictor
@@ -164,19 +164,20 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     # -- one step -------------------------------------------------------------------------
     pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]))
     err = pred["mean"] - pred["target"]
-    z = lambda a: torch.from_numpy((a - state_mean) / state_std)  # noqa: E731
     unc = settings["uncertainty"]
     levels = nominal_levels(**unc["calibration_levels"])
     metrics = regression_metrics(p, "std" in pred, picp_coverages=unc["picp_coverages"],
                                  mpiw_coverage=unc["mpiw_coverage"], calibration_levels=levels)
-    z_std = None if "std" not in pred else torch.from_numpy(pred["std"] / state_std)
-    metrics.update(preds=z(pred["mean"]), std=z_std, target=z(pred["target"]))
+    t = torch.from_numpy
+    z_mean, z_std, z_target = z_scored(t(pred["mean"]), t(pred["std"]) if "std" in pred else None,
+                                       t(pred["target"]), t(state_mean), t(state_std))
+    metrics.update(preds=z_mean, std=z_std, target=z_target)
     for k, v in metrics.compute().items():
         m[k.replace(f"{p}rmse", f"{p}one_step_rmse")] = float(v)
     m.update(_group_rmse(err, p))
     coverage = None
     if z_std is not None:
-        nominal, observed = coverage_curve(z(pred["mean"]), z_std, z(pred["target"]), levels)
+        nominal, observed = coverage_curve(z_mean, z_std, z_target, levels)
         coverage = (nominal.numpy(), observed.numpy())
         zc = float(torch.distributions.Normal(0, 1).icdf(
             torch.tensor(0.5 + unc["mpiw_coverage"] / 2)))

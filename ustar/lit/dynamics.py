@@ -14,10 +14,10 @@ import torch
 from torch import Tensor
 
 from ustar.lit import losses
-from ustar.metrics import regression_metrics
+from ustar.metrics import regression_metrics, z_scored
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
-from ustar.types import DYNAMIC_DIM, STATE_NAMES, Window
+from ustar.types import STATE_NAMES, Window
 from ustar.utils.build import build
 
 #: Parameter groups by sub-module; a stage can train or re-scale each one.
@@ -59,11 +59,7 @@ class DynamicsModule(L.LightningModule):
     # -- training -----------------------------------------------------------------------
     def training_step(self, batch: Window, batch_idx: int) -> Tensor:
         """Roll out `horizon` steps (1 = one-step) and combine the active loss terms."""
-        steps = self.horizon
-        if steps > batch.horizon:
-            raise ValueError(f"stage horizon {steps} exceeds the {batch.horizon} targets the "
-                             "data module serves; set data.horizon >= every stage horizon")
-        out = rollout(self.net, batch.states, batch.controls, batch.wind, steps)
+        out = rollout(self.net, batch.states, batch.controls, batch.wind, self.horizon)
         norm = self.net.norm
         terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
                                 self.loss_weights, norm.delta_std,
@@ -78,10 +74,8 @@ class DynamicsModule(L.LightningModule):
         pred = self.predict_window(batch)
         norm = self.net.norm
         target = batch.future[:, 0]
-        # metrics in state z-score units: the paper's "normalised" one-step RMSE
-        z_mean = (pred.mean - norm.state_mean) / norm.state_std
-        z_target = (target - norm.state_mean) / norm.state_std
-        z_std = None if pred.std is None else pred.std / norm.state_std
+        z_mean, z_std, z_target = z_scored(pred.mean, pred.std, target, norm.state_mean,
+                                           norm.state_std)
         metrics.update(preds=z_mean, std=z_std, target=z_target)
         self.log(f"{prefix}/loss", losses.mse(pred.mean, target, norm.delta_std,
                                                 batch.states[:, -1]),
@@ -89,7 +83,7 @@ class DynamicsModule(L.LightningModule):
         if "gate" in pred.extras:
             gate = pred.extras["gate"].mean(0)
             self.log_dict({f"{prefix}/gate_{STATE_NAMES[i]}": gate[i]
-                           for i in range(DYNAMIC_DIM)}, batch_size=batch.size)
+                           for i in range(gate.shape[-1])}, batch_size=batch.size)
 
     def validation_step(self, batch: Window, batch_idx: int) -> None:
         """One-step metrics on the validation windows."""

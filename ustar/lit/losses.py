@@ -76,9 +76,7 @@ def weighted(mean: Tensor, std: Tensor | None, current: Tensor, future: Tensor,
             raise ValueError("loss term 'nll' needs a model with a variance head "
                              "(model.net.uncertainty)")
         terms["nll"] = gaussian_nll(mean[:, 0], std[:, 0], future[:, 0], delta_std)
-    if weights.get("deriv", 0.0):
-        if mean.shape[1] < 2:
-            raise ValueError("loss term 'deriv' needs a stage horizon of at least 2 steps")
+    if weights.get("deriv", 0.0):  # StageSchedule holds such stages to horizon >= 2
         terms["deriv"] = derivative_consistency(current, mean, future[:, : mean.shape[1]],
                                                 dt, delta_std)
     if not terms:

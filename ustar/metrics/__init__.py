@@ -1,7 +1,7 @@
 """Metrics of the ustar evaluation protocol (SPEC §4): functional core plus thin `Metric`s."""
 
 from ustar.metrics.calibration import CalibrationError
-from ustar.metrics.collection import regression_metrics
+from ustar.metrics.collection import regression_metrics, z_scored
 from ustar.metrics.functional import (
     calibration_error,
     coverage_curve,
@@ -31,4 +31,5 @@ __all__ = [
     "picp",
     "regression_metrics",
     "rmse",
+    "z_scored",
 ]

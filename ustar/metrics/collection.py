@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from torch import Tensor
 from torchmetrics import MetricCollection
 
 from ustar.metrics.calibration import CalibrationError
@@ -69,3 +70,18 @@ def regression_metrics(
             metrics["calibration_error"] = CalibrationError(
                 calibration_levels, validate_args=validate_args)
     return MetricCollection(metrics, prefix=prefix, compute_groups=False)  # type: ignore[arg-type]
+
+
+def z_scored(mean: Tensor, std: Tensor | None, target: Tensor, state_mean: Tensor,
+             state_std: Tensor) -> tuple[Tensor, Tensor | None, Tensor]:
+    """Predictions and targets in state z-score units: the paper's "normalised" metrics.
+
+    The one conversion behind every one-step metric, in training and in evaluation:
+    ``(x - state_mean) / state_std`` with the training-set statistics, and the predicted
+    std divided by ``state_std``. Pass the results to a `regression_metrics` collection's
+    ``update(preds=, std=, target=)``.
+
+    Shapes: mean, std, target (N, 12); state_mean, state_std (12,).
+    """
+    z_std = None if std is None else std / state_std
+    return (mean - state_mean) / state_std, z_std, (target - state_mean) / state_std

@@ -30,7 +30,7 @@ from torch import Tensor, nn
 
 from ustar.data.normalization import Statistics
 from ustar.frames import apply_increment, heading_frame, ned_marginal_std
-from ustar.nn.encoders import make_encoder
+from ustar.nn.encoders import encoder_target
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
 from ustar.types import DYNAMIC, DYNAMIC_DIM, INPUT_DIM, PSI_INDEX, STATE_DIM, Prediction
@@ -76,7 +76,8 @@ class NextStatePredictor(nn.Module):
     Args:
         dt: the sample interval [s].
         physics: spec of the physics prior (``_target_`` + kwargs), or None.
-        encoder: ``{name: gru|tcn|transformer|fno, ...kwargs}``, or None (physics only).
+        encoder: spec of the history encoder (``_target_`` + kwargs, conf/model/encoder), or
+            None (physics only).
         head: residual head kwargs (hidden, layers).
         gate: gate kwargs (hidden, init_logit), or None for no gate.
         uncertainty: Gaussian head kwargs (hidden, min_std, init_std), or None.
@@ -103,8 +104,9 @@ class NextStatePredictor(nn.Module):
         width = 0
         self.head: nn.Module | None = None
         if encoder is not None:
-            spec = dict(encoder)
-            self.encoder = make_encoder(spec.pop("name"), INPUT_DIM, **spec)
+            spec = {k: v for k, v in encoder.items() if k != "name"}
+            spec["_target_"] = encoder_target(encoder)
+            self.encoder = build(spec, in_features=INPUT_DIM)
             width = int(self.encoder.out_features)  # type: ignore[arg-type]
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM

@@ -136,17 +136,22 @@ class FNOEncoder(nn.Module):
         return h[:, :, H - 1]
 
 
+#: The encoders a config may name by ``_target_`` (conf/model/encoder/<name>.yaml), by name.
 ENCODERS: dict[str, type[nn.Module]] = {
     "gru": GRUEncoder,
     "tcn": TCNEncoder,
     "transformer": TransformerEncoder,
     "fno": FNOEncoder,
 }
+#: ``_target_`` path -> name, for the config check and for building.
+ENCODER_TARGETS: dict[str, str] = {f"{c.__module__}.{c.__qualname__}": n
+                                   for n, c in ENCODERS.items()}
 
 
-def make_encoder(name: str, in_features: int, **kwargs: object) -> nn.Module:
-    """Build an encoder by name; an unknown name lists the known ones."""
-    if name not in ENCODERS:
-        raise ValueError(f"unknown encoder {name!r}; choose one of {sorted(ENCODERS)} "
-                         "(model/encoder=<name>)")
-    return ENCODERS[name](in_features, **kwargs)
+def encoder_target(spec: dict[str, object]) -> str:
+    """The ``_target_`` of an encoder spec; specs saved before encoders were built by
+    ``_target_`` name them by ``name`` (``{name: gru, hidden: 128}``), and still load."""
+    if "_target_" in spec:
+        return str(spec["_target_"])
+    by_name = {n: t for t, n in ENCODER_TARGETS.items()}
+    return by_name.get(str(spec.get("name")), str(spec.get("name")))

@@ -1,4 +1,4 @@
 # @package model.net.encoder
-name: gru
+_target_: ustar.nn.encoders.GRUEncoder
 hidden: 128
 layers: 1

@@ -1,5 +1,5 @@
 # @package model.net.encoder
-name: transformer
+_target_: ustar.nn.encoders.TransformerEncoder
 d_model: 64
 heads: 4
 layers: 2
