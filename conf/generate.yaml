@@ -1,7 +1,7 @@
-# python -m ustar.data.generate [root=DIR] [seed=S] [workers=N] [any key of conf/dataset/c172x.yaml]
+# python -m ustar.data.generate [root=DIR] [seed=S] [workers=N] [any key of conf/generator/c172x.yaml]
 # The dataset definition sits at the top level, so `episode_s=4` or `subsets.test.count=2` work.
 defaults:
-  - dataset@_global_: c172x
+  - generator@_global_: c172x
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
   - _self_

@@ -1,6 +1,6 @@
 # The generated JSBSim c172x dataset (SPEC §1, §2); generated on first use if missing.
 defaults:
-  - /dataset@generator: c172x
+  - /generator@generator: c172x
   - _self_
 
 _target_: ustar.data.datamodule.FlightDataModule

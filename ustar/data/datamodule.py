@@ -32,7 +32,7 @@ class FlightDataModule(L.LightningDataModule):
 
     Args:
         root: dataset folder (generated there if missing).
-        generator: the dataset definition (``conf/dataset/c172x.yaml``) used to generate it.
+        generator: the dataset definition (``conf/generator/c172x.yaml``) used to generate it.
         history: H, samples of history per window.
         horizon: K, future targets per training window (the longest rollout trained).
         batch_size: windows per batch.

@@ -2,7 +2,7 @@
 
     python -m ustar.data.generate root=DIR seed=S workers=N episode_s=4 subsets.test.count=2
 
-The dataset definition is ``conf/dataset/c172x.yaml`` (top level of ``conf/generate.yaml``).
+The dataset definition is ``conf/generator/c172x.yaml`` (top level of ``conf/generate.yaml``).
 A folder holds ``manifest.json`` and ``<subset>/episode_<id>.parquet``; rerunning fills in
 what is missing and refuses a folder made with a different definition. The DataModule calls
 `ensure_dataset(cfg.data.generator, root)`.
@@ -55,7 +55,7 @@ MANIFEST_EVERY_S = 1.0
 
 # --------------------------------------------------------------------------- config
 def compose_dataset_config(overrides: Sequence[str] = ()) -> DictConfig:
-    """The dataset definition (conf/dataset/c172x.yaml) with Hydra overrides applied.
+    """The dataset definition (conf/generator/c172x.yaml) with Hydra overrides applied.
 
     Works inside a running Hydra app too: the global Hydra state is set aside and restored.
 
@@ -129,7 +129,7 @@ def _default_spec_json(stamp: tuple[float, ...]) -> str:
 
 
 def _default_spec() -> dict[str, Any]:
-    files = [CONF_DIR / "generate.yaml", *sorted((CONF_DIR / "dataset").glob("*.yaml"))]
+    files = [CONF_DIR / "generate.yaml", *sorted((CONF_DIR / "generator").glob("*.yaml"))]
     return json.loads(_default_spec_json(tuple(f.stat().st_mtime_ns for f in files)))
 
 
@@ -228,7 +228,7 @@ def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[s
     """Generate the missing episodes of a dataset folder.
 
     Args:
-        cfg: the dataset definition (the contents of conf/dataset/c172x.yaml).
+        cfg: the dataset definition (the contents of conf/generator/c172x.yaml).
         root: dataset folder (created if missing).
         workers: processes (None: all cores); the bytes do not depend on it.
         progress: show a progress bar.

@@ -155,16 +155,38 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
                     history: int, settings: dict[str, Any]) -> SubsetResult:
     """All metrics of one subset; see the module docstring. Keys start with ``<name>/``."""
     net.eval()
-    dt = net.dt
     norm = net.norm.statistics()
     state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
     p = f"{name}/"
-    m: dict[str, float] = {}
-
-    # -- one step -------------------------------------------------------------------------
     pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]))
-    err = pred["mean"] - pred["target"]
-    unc = settings["uncertainty"]
+    m, coverage = one_step_metrics(pred, state_mean, state_std, settings["uncertainty"], p)
+    split = _split_by_episode(pred, episodes, history)
+    m.update(derivative_metrics(split["mean"], split["target"], net.dt, p))
+    rolls = rollout_episodes(net, episodes, history)
+    results, rolled = [], []
+    segment_rows: list[dict[str, Any]] = []
+    for i, (ep, roll) in enumerate(zip(episodes, rolls)):
+        r = score_rollout(ep, roll, history, state_std, settings["divergence"])
+        score, segs, rows = maneuver_rows(name, ep, r.rollout, history, state_std,
+                                          net.dt, settings["maneuver"])
+        segment_rows += rows
+        results.append(_episode_result(name, ep, r, score, segs, split, i, history,
+                                       state_std, net.dt))
+        rolled.append(r)
+    rollout_m, horizons = rollout_metrics(name, rolled, net.dt, settings["horizons_s"])
+    m.update(rollout_m)
+    m.update(maneuver_metrics(segment_rows, settings["maneuver"]["fast_states"], p))
+    if "gate" in pred:  # gated models
+        m.update(gate_statistics(pred, net.dt, p))
+    return SubsetResult(m, horizons, segment_rows, results, coverage)
+
+
+def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
+                     state_std: np.ndarray, unc: dict[str, Any], p: str
+                     ) -> tuple[dict[str, float], tuple[np.ndarray, np.ndarray] | None]:
+    """One-step metrics of every window (z-scored and grouped RMSE, uncertainty), and the
+    reliability curve (nominal, observed) of probabilistic models."""
+    m: dict[str, float] = {}
     levels = nominal_levels(**unc["calibration_levels"])
     metrics = regression_metrics(p, "std" in pred, picp_coverages=unc["picp_coverages"],
                                  mpiw_coverage=unc["mpiw_coverage"], calibration_levels=levels)
@@ -174,7 +196,7 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     metrics.update(preds=z_mean, std=z_std, target=z_target)
     for k, v in metrics.compute().items():
         m[k.replace(f"{p}rmse", f"{p}one_step_rmse")] = float(v)
-    m.update(_group_rmse(err, p))
+    m.update(_group_rmse(pred["mean"] - pred["target"], p))
     coverage = None
     if z_std is not None:
         nominal, observed = coverage_curve(z_mean, z_std, z_target, levels)
@@ -184,113 +206,159 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         width = 2 * zc * pred["std"]
         for g, idx in STATE_GROUPS.items():
             m[f"{p}mpiw95_{g}"] = float(width[:, list(idx)].mean())
+    return m, coverage
 
-    # split the window rows back into episodes
-    counts = [e.length - history for e in episodes]
-    bounds = np.cumsum([0, *counts])
+
+def _split_by_episode(pred: dict[str, np.ndarray], episodes: Sequence[Episode],
+                      history: int) -> dict[str, list[np.ndarray]]:
+    """The window rows of `pred` back into episodes (once, not per episode); adds ``err``."""
+    bounds = np.cumsum([0, *[e.length - history for e in episodes]])
     per_ep = lambda a: [a[s:e] for s, e in zip(bounds[:-1], bounds[1:])]  # noqa: E731
-    split = {k: per_ep(v) for k, v in pred.items()}  # once, not per episode
-    split["err"] = per_ep(err)
+    split = {k: per_ep(v) for k, v in pred.items()}
+    split["err"] = per_ep(pred["mean"] - pred["target"])
+    return split
 
-    # -- derivative consistency: FD of the one-step sequence vs FD of the clean sequence --
-    d_err = []
-    for mean, truth in zip(split["mean"], split["target"]):
-        d_err.append(state_derivatives(mean, dt) - state_derivatives(truth, dt))
-    d_err_all = np.concatenate(d_err)
-    for g, idx in STATE_GROUPS.items():
-        m[f"{p}deriv_rmse_{g.split('_')[0]}"] = float(_nan_rmse(d_err_all[:, list(idx)]))
 
-    # -- recursive rollout ----------------------------------------------------------------
-    limits = settings["divergence"]
-    rolls = rollout_episodes(net, episodes, history)
-    horizon_steps = [round(h / dt) for h in settings["horizons_s"]]
-    results: list[EpisodeResult] = []
-    z_err_roll, pos_err, pos_err_jsb, ref_gap = [], [], [], []
-    diverged = 0
-    mcfg = settings["maneuver"]
+def derivative_metrics(means: Sequence[np.ndarray], targets: Sequence[np.ndarray], dt: float,
+                       p: str) -> dict[str, float]:
+    """Derivative consistency: FD of each episode's one-step sequence vs FD of the clean one,
+    RMSE per physical group."""
+    d_err = np.concatenate([state_derivatives(mean, dt) - state_derivatives(truth, dt)
+                            for mean, truth in zip(means, targets)])
+    return {f"{p}deriv_rmse_{g.split('_')[0]}": float(_nan_rmse(d_err[:, list(idx)]))
+            for g, idx in STATE_GROUPS.items()}
+
+
+@dataclass
+class RolloutErrors:
+    """One episode's rollout, NaN from its divergence on, and its errors after the warm start.
+
+    Shapes: rollout (T, 12); z_err (T-H, 12) in state-std units; pos_err, pos_err_jsb,
+    ref_gap (T-H, 3) [m] (the JSBSim ones None where the episode has no JSBSim position).
+    """
+
+    rollout: np.ndarray
+    diverged_at: int | None
+    z_err: np.ndarray
+    pos_err: np.ndarray
+    pos_err_jsb: np.ndarray | None
+    ref_gap: np.ndarray | None
+
+
+def score_rollout(ep: Episode, roll: np.ndarray, history: int, state_std: np.ndarray,
+                  limits: dict[str, float]) -> RolloutErrors:
+    """Cut a rollout at its first diverged sample (SPEC §4) and take its errors."""
+    bad = diverged_mask(roll, ep.states, limits)
+    bad[:history] = False
+    first_bad = int(np.argmax(bad)) if bad.any() else None
+    roll = roll.copy()
+    if first_bad is not None:
+        roll[first_bad:] = np.nan
+    steps = slice(history, None)
+    pos = roll[steps, POSITION_SLICE]
+    jsb_err = gap = None
+    if all(c in ep.extra for c in JSB_POSITION_NAMES):
+        jsb = np.stack([ep.extra[c] for c in JSB_POSITION_NAMES], axis=1)[steps]
+        jsb_err, gap = pos - jsb, ep.states[steps, POSITION_SLICE] - jsb
+    return RolloutErrors(roll, first_bad, (roll[steps] - ep.states[steps]) / state_std,
+                         pos - ep.states[steps, POSITION_SLICE], jsb_err, gap)
+
+
+def maneuver_rows(name: str, ep: Episode, roll: np.ndarray, history: int,
+                  state_std: np.ndarray, dt: float, mcfg: dict[str, Any]
+                  ) -> tuple[np.ndarray, list[tuple[int, int]], list[dict[str, Any]]]:
+    """The episode's maneuver score, its high-maneuver segments and one row per segment
+    with the rollout's fast-state RMSE there."""
     fast = [STATE_NAMES.index(s) for s in mcfg["fast_states"]]
-    segment_rows: list[dict[str, Any]] = []
-    for i, (ep, roll) in enumerate(zip(episodes, rolls)):
-        bad = diverged_mask(roll, ep.states, limits)
-        bad[:history] = False
-        first_bad = int(np.argmax(bad)) if bad.any() else None
-        roll = roll.copy()
-        if first_bad is not None:
-            roll[first_bad:] = np.nan
-            diverged += 1
-        steps = slice(history, None)
-        zerr = (roll[steps] - ep.states[steps]) / state_std  # (T-H, 12)
-        z_err_roll.append(zerr)
-        pos = roll[steps, POSITION_SLICE]
-        pos_err.append(pos - ep.states[steps, POSITION_SLICE])
-        if all(c in ep.extra for c in JSB_POSITION_NAMES):
-            jsb = np.stack([ep.extra[c] for c in JSB_POSITION_NAMES], axis=1)[steps]
-            pos_err_jsb.append(pos - jsb)
-            ref_gap.append(ep.states[steps, POSITION_SLICE] - jsb)
-        score = maneuver_score(ep.states, dt, rate_scale_radps=mcfg["rate_scale_radps"],
-                               accel_scale_mps2=mcfg["accel_scale_mps2"],
-                               rate_weight=mcfg["rate_weight"])
-        segs = segments(score, ep.t, history, quantile=mcfg["quantile"],
-                        merge_gap_s=mcfg["merge_gap_s"], min_duration_s=mcfg["min_duration_s"])
-        for a, b in segs:
-            e_seg = roll[a:b] - ep.states[a:b]
-            row = {"subset": name, "episode": ep.id, "start_s": float(ep.t[a]),
-                   "stop_s": float(ep.t[b - 1]), "samples": b - a,
-                   "mean_score": float(score[a:b].mean()),
-                   "fast_state_rmse": float(_nan_rmse(e_seg[:, fast] / state_std[fast]))}
-            row.update({f"rmse_{STATE_NAMES[j]}": float(_nan_rmse(e_seg[:, j])) for j in fast})
-            segment_rows.append(row)
-        one = np.full_like(ep.states, np.nan)
-        one[history:] = split["mean"][i]
-        one_std = None
-        if "std" in pred:
-            one_std = np.full_like(ep.states, np.nan)
-            one_std[history:] = split["std"][i]
-        gate = None
-        if "gate" in pred:
-            gate = np.full((ep.length, DYNAMIC_DIM), np.nan)
-            gate[history:] = split["gate"][i]
-        ep_row = {
-            "subset": name, "episode": ep.id,
-            "one_step_rmse": float(_nan_rmse(split["err"][i] / state_std)),
-            "rollout_pos_rmse_m": float(_nan_rmse(pos_err[-1])),
-            "rollout_rmse@20s": float(_nan_rmse(zerr[: round(20 / dt)])),
-            "diverged_at_s": None if first_bad is None else float(ep.t[first_bad]),
-            "maneuver_segments": len(segs),
-        }
-        results.append(EpisodeResult(ep, one, one_std, roll, first_bad, gate, score, segs,
-                                     ep_row))
-    # episodes of unequal length (real flights) are NaN-padded: each horizon step pools the
-    # episodes that reach it
-    n_max = max(len(a) for a in z_err_roll)
+    score = maneuver_score(ep.states, dt, rate_scale_radps=mcfg["rate_scale_radps"],
+                           accel_scale_mps2=mcfg["accel_scale_mps2"],
+                           rate_weight=mcfg["rate_weight"])
+    segs = segments(score, ep.t, history, quantile=mcfg["quantile"],
+                    merge_gap_s=mcfg["merge_gap_s"], min_duration_s=mcfg["min_duration_s"])
+    rows = []
+    for a, b in segs:
+        e_seg = roll[a:b] - ep.states[a:b]
+        row = {"subset": name, "episode": ep.id, "start_s": float(ep.t[a]),
+               "stop_s": float(ep.t[b - 1]), "samples": b - a,
+               "mean_score": float(score[a:b].mean()),
+               "fast_state_rmse": float(_nan_rmse(e_seg[:, fast] / state_std[fast]))}
+        row.update({f"rmse_{STATE_NAMES[j]}": float(_nan_rmse(e_seg[:, j])) for j in fast})
+        rows.append(row)
+    return score, segs, rows
+
+
+def _episode_result(name: str, ep: Episode, r: RolloutErrors, score: np.ndarray,
+                    segs: list[tuple[int, int]], split: dict[str, list[np.ndarray]], i: int,
+                    history: int, state_std: np.ndarray, dt: float) -> EpisodeResult:
+    """Episode `i`'s arrays on its own time axis (NaN before the history) and its CSV row."""
+    def padded(key: str, width: int) -> np.ndarray | None:
+        if key not in split:
+            return None
+        out = np.full((ep.length, width), np.nan)
+        out[history:] = split[key][i]
+        return out
+
+    row = {
+        "subset": name, "episode": ep.id,
+        "one_step_rmse": float(_nan_rmse(split["err"][i] / state_std)),
+        "rollout_pos_rmse_m": float(_nan_rmse(r.pos_err)),
+        "rollout_rmse@20s": float(_nan_rmse(r.z_err[: round(20 / dt)])),
+        "diverged_at_s": None if r.diverged_at is None else float(ep.t[r.diverged_at]),
+        "maneuver_segments": len(segs),
+    }
+    one = padded("mean", ep.states.shape[1])
+    assert one is not None
+    return EpisodeResult(ep, one, padded("std", ep.states.shape[1]), r.rollout, r.diverged_at,
+                         padded("gate", DYNAMIC_DIM), score, segs, row)
+
+
+def rollout_metrics(name: str, rolled: Sequence[RolloutErrors], dt: float,
+                    horizons_s: Sequence[float]) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """Pooled rollout metrics and the per-step horizon table (``horizons.csv`` rows).
+
+    Episodes of unequal length (real flights) are NaN-padded: each horizon step pools the
+    episodes that reach it, and says how many.
+    """
+    p = f"{name}/"
+    m: dict[str, float] = {}
+    z_err = [r.z_err for r in rolled]
+    n_max = max(len(a) for a in z_err)
     pad = lambda a: np.concatenate([a, np.full((n_max - len(a), a.shape[1]), np.nan)])  # noqa: E731
-    zr = np.stack([pad(a) for a in z_err_roll])  # (E, n_max, 12)
-    all_z = np.concatenate(z_err_roll)
-    m[f"{p}rollout_pos_rmse_m"] = float(_nan_rmse(np.concatenate(pos_err)))
-    if pos_err_jsb:
-        m[f"{p}rollout_pos_rmse_m_jsb"] = float(_nan_rmse(np.concatenate(pos_err_jsb)))
-        m[f"{p}position_reference_gap_m"] = float(_nan_rmse(np.concatenate(ref_gap)))
-    m[f"{p}rollout_rmse"] = float(_nan_rmse(all_z))
-    m[f"{p}diverged_episodes"] = float(diverged)
-    horizons: list[dict[str, Any]] = []
+    zr = np.stack([pad(a) for a in z_err])  # (E, n_max, 12)
+    m[f"{p}rollout_pos_rmse_m"] = float(_nan_rmse(np.concatenate([r.pos_err for r in rolled])))
+    jsb = [r for r in rolled if r.pos_err_jsb is not None]
+    if jsb:
+        m[f"{p}rollout_pos_rmse_m_jsb"] = float(_nan_rmse(np.concatenate(
+            [r.pos_err_jsb for r in jsb])))  # type: ignore[misc]
+        m[f"{p}position_reference_gap_m"] = float(_nan_rmse(np.concatenate(
+            [r.ref_gap for r in jsb])))  # type: ignore[misc]
+    m[f"{p}rollout_rmse"] = float(_nan_rmse(np.concatenate(z_err)))
+    m[f"{p}diverged_episodes"] = float(sum(r.diverged_at is not None for r in rolled))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps
         sq = np.nanmean(zr**2, axis=(0, 2))  # (n_max,)
         inst = np.sqrt(sq)
         cum = np.sqrt(np.nancumsum(sq) / np.cumsum(np.isfinite(sq)).clip(min=1))
-        pos_inst = _nan_rmse(np.stack([pad(a) for a in pos_err]), axis=(0, 2))
+        pos_inst = _nan_rmse(np.stack([pad(r.pos_err) for r in rolled]), axis=(0, 2))
         alive = np.isfinite(zr).all(axis=2).sum(axis=0)  # episodes scored at each step
-    for j in range(n_max):
-        horizons.append({"subset": name, "step": j + 1, "t_s": (j + 1) * dt,
-                         "rmse": float(inst[j]), "rmse_cum": float(cum[j]),
-                         "pos_err_m": float(pos_inst[j]), "episodes": int(alive[j])})
-    for h, n in zip(settings["horizons_s"], horizon_steps):
+    horizons = [{"subset": name, "step": j + 1, "t_s": (j + 1) * dt, "rmse": float(inst[j]),
+                 "rmse_cum": float(cum[j]), "pos_err_m": float(pos_inst[j]),
+                 "episodes": int(alive[j])} for j in range(n_max)]
+    for h in horizons_s:
+        n = round(h / dt)
         if n <= n_max:
             key = f"{float(h):g}s"
             m[f"{p}rollout_err@{key}"] = float(inst[n - 1])
             m[f"{p}rollout_rmse@{key}"] = float(cum[n - 1])
             # rollout metrics pool the episodes not diverged by then: say how many
             m[f"{p}rollout_episodes@{key}"] = float(alive[n - 1])
+    return m, horizons
+
+
+def maneuver_metrics(segment_rows: Sequence[dict[str, Any]], fast_states: Sequence[str],
+                     p: str) -> dict[str, float]:
+    """Segment counts and the fast-state rollout RMSE over the high-maneuver segments."""
+    m: dict[str, float] = {}
     fast_rmse = [r["fast_state_rmse"] for r in segment_rows if math.isfinite(r["fast_state_rmse"])]
     m[f"{p}maneuver_segments"] = float(len(segment_rows))
     m[f"{p}maneuver_samples"] = float(sum(r["samples"] for r in segment_rows))
@@ -298,14 +366,10 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     m[f"{p}fast_state_rmse_mean"] = float(np.mean(fast_rmse)) if fast_rmse else math.nan
     m[f"{p}fast_state_rmse_sd"] = float(np.std(fast_rmse, ddof=1)) if len(fast_rmse) > 1 \
         else math.nan
-    for j in fast:
-        vals = [r[f"rmse_{STATE_NAMES[j]}"] for r in segment_rows]
-        m[f"{p}maneuver_rmse_{STATE_NAMES[j]}"] = float(np.nanmean(vals)) if vals else math.nan
-
-    # -- gate (gated models) --------------------------------------------------------------
-    if "gate" in pred:
-        m.update(gate_statistics(pred, dt, p))
-    return SubsetResult(m, horizons, segment_rows, results, coverage)
+    for s in fast_states:
+        vals = [r[f"rmse_{s}"] for r in segment_rows]
+        m[f"{p}maneuver_rmse_{s}"] = float(np.nanmean(vals)) if vals else math.nan
+    return m
 
 
 def gate_statistics(pred: dict[str, np.ndarray], dt: float, prefix: str) -> dict[str, float]:

@@ -72,7 +72,7 @@ def validate_spec(spec: dict[str, Any], inertia_floor: float | None = None) -> N
     for key in ("seed", "dt", "episode_s", "history", "trim", "perturbation", "excitation",
                 "profile_timing", "profiles", "actuators", "noise", "envelope", "subsets"):
         if key not in spec:
-            _fail(key, None, "missing", "see conf/dataset/c172x.yaml")
+            _fail(key, None, "missing", "see conf/generator/c172x.yaml")
     _int("seed", spec["seed"])
     dt = _number("dt", spec["dt"], 0.0, 1.0, strict_lo=True)
     episode_s = _number("episode_s", spec["episode_s"], 0.0, strict_lo=True)
@@ -140,7 +140,7 @@ def validate_spec(spec: dict[str, Any], inertia_floor: float | None = None) -> N
 
 
 def _validate_actuators(act: dict[str, Any]) -> None:
-    """The c172x surface chains (actuators.<surface>, see conf/dataset/c172x.yaml)."""
+    """The c172x surface chains (actuators.<surface>, see conf/generator/c172x.yaml)."""
     if not isinstance(act.get("compensate_backlash"), bool):
         _fail("actuators.compensate_backlash", act.get("compensate_backlash"), "not a bool",
               "true or false")
