@@ -3,7 +3,7 @@
 import hydra
 from omegaconf import DictConfig
 
-from ustar.eval.cli import main_eval
+from ustar.cli.eval import main_eval
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")

@@ -5,7 +5,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from ustar.training import ConfigError, run
+from ustar.cli.train import ConfigError, run
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")

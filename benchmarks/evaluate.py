@@ -19,11 +19,11 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
+from ustar.cli.train import run
 from ustar.data.episodes import load_dataset
 from ustar.eval.evaluate import cost, median_ms
 from ustar.eval.run import evaluate_run, load_run
 from ustar.models.rollout import rollout
-from ustar.training import run
 from ustar.utils.build import to_plain
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")

@@ -13,11 +13,11 @@ import torch
 from torch import Tensor, nn
 
 from tests.conftest import compose_train
+from ustar.cli.train import run
 from ustar.data.episodes import load_dataset
 from ustar.data.normalization import fit_statistics
 from ustar.eval.evaluate import evaluate_subset, rollout_episodes
 from ustar.models.predictor import Normalizer
-from ustar.training import run
 from ustar.types import Prediction
 from ustar.utils.build import to_plain
 
@@ -97,8 +97,9 @@ def test_blow_up_is_marked_diverged_at_the_right_step(episodes, settings) -> Non
         assert np.isnan(ep_result.rollout[k:]).all() and np.isfinite(ep_result.rollout[:k]).all()
 
 
-def test_trained_run_is_evaluated_with_every_output(cfg, tmp_path: Path) -> None:
-    c = cfg("experiment=E5", "eval=true", f"paths.output_dir={tmp_path / 'run'}")
+@pytest.mark.jsbsim  # the end-to-end run on real simulator data
+def test_trained_run_is_evaluated_with_every_output(jsbsim_cfg, tmp_path: Path) -> None:
+    c = jsbsim_cfg("experiment=E5", "eval=true", f"paths.output_dir={tmp_path / 'run'}")
     metrics = run(c)
     out = tmp_path / "run" / "eval"
     saved = json.loads((out / "metrics.json").read_text())

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from ustar.cli.train import make_datamodule
 from ustar.data.datamodule import FlightDataModule
 from ustar.models.rollout import rollout
-from ustar.training import make_datamodule
 from ustar.types import STATE_DIM
 from ustar.utils.build import build
 
@@ -29,9 +29,10 @@ def test_there_are_eight_experiments() -> None:
     assert [f"E{i}" for i in range(1, 9)] == EXPERIMENTS
 
 
+@pytest.mark.jsbsim  # the prior-accuracy check at the end needs a real aircraft's data
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
-def test_variant_forward(cfg, tiny_batch, experiment: str) -> None:
-    batch, stats = tiny_batch
+def test_variant_forward(cfg, jsbsim_batch, experiment: str) -> None:
+    batch, stats = jsbsim_batch
     module = build(cfg(f"experiment={experiment}", "init_from=null").model)
     module.net.norm.set(stats)
     with torch.no_grad():

@@ -9,10 +9,11 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import CONF
+from tests.px4_fixture import FIXTURE
+from ustar.cli.eval import main_eval
+from ustar.cli.train import run
 from ustar.data.px4.convert import convert_dataset
 from ustar.data.px4.fixtures import episode_topics, synthetic_episode, write_fixture
-from ustar.eval.cli import main_eval
-from ustar.training import run
 
 
 def test_frozen_model_on_converted_px4_logs(cfg, tmp_path: Path) -> None:
@@ -22,8 +23,9 @@ def test_frozen_model_on_converted_px4_logs(cfg, tmp_path: Path) -> None:
                                         "min_segment_s=5"])
     (tmp_path / "logs").mkdir()
     for i, seconds in enumerate((12.0, 9.0)):  # two logs of different length
+        ep = synthetic_episode(FIXTURE["synthetic"], seconds, px4.rate_hz, episode_id=i)
         write_fixture(tmp_path / "logs" / f"flight{i}.ulg",
-                      episode_topics(synthetic_episode(px4, seconds, episode_id=i), px4))
+                      episode_topics(ep, FIXTURE, px4.mapping))
     manifest = convert_dataset(px4)
     assert len(manifest["episodes"]) == 2
 

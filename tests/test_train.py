@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from ustar.callbacks.stage_schedule import StageSchedule
+from ustar.cli.train import ConfigError, run, validate
 from ustar.lit.dynamics import DynamicsModule
-from ustar.training import ConfigError, run, validate
 from ustar.utils.build import build
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -226,7 +226,7 @@ def test_e8_starts_from_e7(cfg, tmp_path: Path) -> None:
     e8 = cfg("experiment=E8", f"init_from={tmp_path / 'e7'}",
              f"paths.output_dir={tmp_path / 'e8'}", "schedule.stages.0.horizon=20")
     module = build(e8.model)
-    from ustar.training import checkpoint_file, load_weights
+    from ustar.cli.train import checkpoint_file, load_weights
 
     load_weights(module, checkpoint_file(tmp_path / "e7", "init_from"))
     e7_state = torch.load(tmp_path / "e7/checkpoints/last.ckpt", weights_only=True)["state_dict"]
@@ -239,7 +239,7 @@ def test_e8_starts_from_e7(cfg, tmp_path: Path) -> None:
 def test_e8_sweep_finds_the_e7_run_of_its_own_seed(cfg, tmp_path: Path) -> None:
     import shutil
 
-    from ustar.training import init_checkpoint
+    from ustar.cli.train import init_checkpoint
 
     sweep = tmp_path / "e7_sweep"
     run(cfg("experiment=E7", f"paths.output_dir='{sweep / 'experiment=E7,seed=42'}'"))

@@ -16,14 +16,12 @@ import json
 import multiprocessing as mp
 import os
 import re
-import sys
 import time
 from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
@@ -326,18 +324,7 @@ def summary(root: str | os.PathLike[str]) -> list[str]:
     return lines
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="generate")
-def main(cfg: DictConfig) -> None:
-    """Hydra entry point: generate, then print the folder and one line per subset."""
-    try:
-        root = generate_dataset(cfg, cfg.root, workers=cfg.workers, progress=cfg.progress)
-    except (ValueError, DatasetError, sim.GenerationError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(f"dataset: {Path(root).resolve()}")
-    for line in summary(root):
-        print(f"  {line}")
+if __name__ == "__main__":  # python -m ustar.data.generate: the app is ustar.cli.generate
+    from ustar.cli.generate import main
 
-
-if __name__ == "__main__":
     main()

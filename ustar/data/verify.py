@@ -6,14 +6,11 @@ episodes missing from the manifest) and prints the command that repairs the fold
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-import hydra
 import pyarrow.parquet as pq
-from omegaconf import DictConfig
 
-from ustar.data.episodes import COLUMNS, DatasetError, check_dataset, read_manifest, regenerate_hint
+from ustar.data.episodes import COLUMNS, check_dataset, read_manifest
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
@@ -53,23 +50,7 @@ def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
     return problems
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="verify")
-def main(cfg: DictConfig) -> None:
-    """Print every problem and exit 1, or print OK and exit 0."""
-    try:
-        problems = verify_dataset(cfg.root, checksums=cfg.checksums)
-        manifest = read_manifest(cfg.root)
-    except DatasetError as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(1)
-    if problems:
-        print(f"dataset {cfg.root}: {len(problems)} problem(s)")
-        for p in problems:
-            print(f"  {p}")
-        print(f"To repair: {regenerate_hint(cfg.root, manifest)}")
-        sys.exit(1)
-    print(f"dataset {cfg.root}: OK, {len(manifest['episodes'])} episodes match the manifest")
+if __name__ == "__main__":  # python -m ustar.data.verify: the app is ustar.cli.verify
+    from ustar.cli.verify import main
 
-
-if __name__ == "__main__":
     main()

@@ -1,0 +1,29 @@
+"""``python -m ustar.data.verify root=DIR``: check a dataset folder against its manifest."""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from ustar.data.episodes import DatasetError, read_manifest, regenerate_hint
+from ustar.data.verify import CONF_DIR, verify_dataset
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="verify")
+def main(cfg: DictConfig) -> None:
+    """Print every problem and exit 1, or print OK and exit 0."""
+    try:
+        problems = verify_dataset(cfg.root, checksums=cfg.checksums)
+        manifest = read_manifest(cfg.root)
+    except DatasetError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(1)
+    if problems:
+        print(f"dataset {cfg.root}: {len(problems)} problem(s)")
+        for p in problems:
+            print(f"  {p}")
+        print(f"To repair: {regenerate_hint(cfg.root, manifest)}")
+        sys.exit(1)
+    print(f"dataset {cfg.root}: OK, {len(manifest['episodes'])} episodes match the manifest")
