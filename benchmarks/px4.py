@@ -21,11 +21,14 @@ from pathlib import Path
 
 import numpy as np
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from ustar.data.px4.convert import convert_dataset
 from ustar.data.px4.fixtures import episode_topics, synthetic_episode, write_fixture
 
-CONF = str(Path(__file__).resolve().parents[1] / "conf")
+ROOT = Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "conf")
+FIXTURE_YAML = ROOT / "tests" / "px4_fixture.yaml"  # the fixture logs' settings
 FILLER = "sensor_combined_filler"
 FILLER_FIELDS = [("uint64_t", "timestamp"), ("float[16]", "data")]
 
@@ -34,13 +37,15 @@ def make_log(path: Path, minutes: float, filler_mb: float) -> float:
     """Write the benchmark log; returns its flight duration in seconds."""
     with initialize_config_dir(version_base="1.3", config_dir=CONF):
         cfg = compose("px4", overrides=["input=unset", "root=unset"])
-    ep = synthetic_episode(cfg, minutes * 60.0)
-    log = episode_topics(ep, cfg)
+    fixture = OmegaConf.to_container(OmegaConf.load(FIXTURE_YAML), resolve=True)
+    assert isinstance(fixture, dict)
+    ep = synthetic_episode(fixture["synthetic"], minutes * 60.0, float(cfg.rate_hz))
+    log = episode_topics(ep, fixture, cfg.mapping)
     if filler_mb > 0:
         row = 3 + 2 + 8 + 16 * 4  # message header + msg_id + body
         n = int(filler_mb * 1e6 / row)
         filler = np.zeros(n, [("timestamp", "<u8"), ("data", "<f4", (16,))])
-        filler["timestamp"] = int(cfg.fixture.start_us) + np.linspace(
+        filler["timestamp"] = int(fixture["start_us"]) + np.linspace(
             0, minutes * 60e6, n).astype(np.uint64)
         filler["data"] = np.random.default_rng(0).standard_normal((n, 16))
         log.topics[FILLER] = {0: filler}

@@ -13,13 +13,10 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from pyulog import ULog
 
+from tests.px4_fixture import FIXTURE
 from ustar.data.episodes import Episode, load_dataset
-from ustar.data.px4.convert import (
-    ConversionError,
-    build_mapping,
-    convert_dataset,
-    convert_log,
-)
+from ustar.data.px4.actuators import build_mapping
+from ustar.data.px4.convert import ConversionError, convert_dataset, convert_log
 from ustar.data.px4.fixtures import (
     FixtureLog,
     episode_topics,
@@ -31,7 +28,7 @@ from ustar.data.px4.ulog_writer import ULogWriteError, ULogWriter
 from ustar.frames import euler_to_quaternion, quaternion_to_euler
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
-START = 20_000_000  # conf/px4.yaml fixture.start_us
+START = FIXTURE["start_us"]  # tests/px4_fixture.yaml
 
 
 def px4_cfg(*overrides: str) -> DictConfig:
@@ -46,7 +43,7 @@ def cfg() -> DictConfig:
 
 @pytest.fixture(scope="module")
 def episode(cfg: DictConfig) -> Episode:
-    return synthetic_episode(cfg, 60.0)
+    return synthetic_episode(FIXTURE["synthetic"], 60.0, cfg.rate_hz)
 
 
 def convert(tmp_path: Path, files: list[Path] | Path, *overrides: str) -> dict:
@@ -127,7 +124,7 @@ def test_quaternion_euler_round_trip() -> None:
 
 # -- round trip -----------------------------------------------------------------------------
 def assert_round_trip(manifest: dict, root: Path, ep: Episode, cfg: DictConfig) -> None:
-    tol = cfg.fixture.tolerance
+    tol = FIXTURE["tolerance"]
     ds = load_dataset(root)
     got = ds.episodes("px4")[0]
     assert got.length == ep.length
@@ -139,13 +136,13 @@ def assert_round_trip(manifest: dict, root: Path, ep: Episode, cfg: DictConfig) 
         err = np.abs(s[:, idx] - ref[:, idx]).max()
         assert err < tol[key], (key, err)
     # Actuators are held: each sample equals the episode at the latest 10 Hz log sample.
-    step = round(cfg.rate_hz / cfg.fixture.rates_hz.servos)
+    step = round(cfg.rate_hz / FIXTURE["rates_hz"]["servos"])
     held = ep.controls[(np.arange(ep.length) // step) * step]
-    np.testing.assert_allclose(got.controls, held, atol=tol.controls)
+    np.testing.assert_allclose(got.controls, held, atol=tol["controls"])
     # Wind: exact at the 1 Hz samples, and in between within the bracketing samples.
-    wstep = round(cfg.rate_hz / cfg.fixture.rates_hz.wind)
+    wstep = round(cfg.rate_hz / FIXTURE["rates_hz"]["wind"])
     np.testing.assert_allclose(got.wind[::wstep, :2], ep.wind[::wstep, :2],
-                               atol=tol.wind_at_samples_mps)
+                               atol=tol["wind_at_samples_mps"])
     assert np.all(got.wind[:, 2] == 0.0)
     for c in range(2):
         lo = np.minimum(ep.wind[::wstep, c][:-1], ep.wind[::wstep, c][1:])
@@ -162,7 +159,7 @@ def assert_round_trip(manifest: dict, root: Path, ep: Episode, cfg: DictConfig) 
 
 
 def test_round_trip_synthetic(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
-    manifest = one_log(tmp_path, episode_topics(episode, cfg))
+    manifest = one_log(tmp_path, episode_topics(episode, FIXTURE, cfg.mapping))
     assert manifest["sources"][0]["status"] == "used"
     assert manifest["sources"][0]["issues"] == []
     assert_round_trip(manifest, tmp_path / "out", episode, cfg)
@@ -174,7 +171,7 @@ def test_round_trip_jsbsim(tmp_path: Path, cfg: DictConfig, episode_id: int) -> 
     from ustar.data.generate import compose_dataset_config, generate_episode
 
     ep = generate_episode(compose_dataset_config(["episode_s=20"]), episode_id)
-    manifest = one_log(tmp_path, episode_topics(ep, cfg), "min_segment_s=10")
+    manifest = one_log(tmp_path, episode_topics(ep, FIXTURE, cfg.mapping), "min_segment_s=10")
     assert_round_trip(manifest, tmp_path / "out", ep, cfg)
     assert 0.0 <= load_dataset(tmp_path / "out").episodes("px4")[0].states[0, 8] < 2 * np.pi
 
@@ -185,7 +182,7 @@ def test_mapping_from_vtail_params_with_trim(tmp_path: Path, cfg: DictConfig,
     surfaces = [{"type": 1, "trq_r": -0.5, "trim": 0.02}, {"type": 2, "trq_r": 0.5},
                 {"type": 7, "trq_p": 0.5, "trq_y": 0.5, "trim": -0.05},
                 {"type": 8, "trq_p": 0.5, "trq_y": -0.5}]
-    log = episode_topics(episode, cfg, surfaces=surfaces)
+    log = episode_topics(episode, FIXTURE, cfg.mapping, surfaces=surfaces)
     assert log.params["CA_SV_CS2_TRQ_Y"] == 0.5 and log.params["CA_SV_CS_COUNT"] == 4
     manifest = one_log(tmp_path, log)
     got = load_dataset(tmp_path / "out").episodes("px4")[0]
@@ -215,7 +212,7 @@ def test_mapping_unit(cfg: DictConfig) -> None:
 
 def test_override_for_log_without_params(tmp_path: Path, cfg: DictConfig,
                                          episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     log.params = {}
     manifest = one_log(tmp_path, log)
     assert manifest["sources"][0]["status"] == "excluded"
@@ -231,7 +228,7 @@ def test_override_for_log_without_params(tmp_path: Path, cfg: DictConfig,
 
 def test_airframe_that_does_not_fit_is_excluded(tmp_path: Path, cfg: DictConfig,
                                                 episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     log.params["CA_SV_CS3_TRQ_Y"] = 0.0  # the rudder no longer yaws
     manifest = one_log(tmp_path, log)
     src = manifest["sources"][0]
@@ -241,14 +238,14 @@ def test_airframe_that_does_not_fit_is_excluded(tmp_path: Path, cfg: DictConfig,
 
 # -- bad input ------------------------------------------------------------------------------
 def test_missing_topics_are_named(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     del log.topics["airspeed_wind"], log.topics["actuator_motors"]
     reason = one_log(tmp_path, log)["sources"][0]["reason"]
     assert "actuator_motors (motors)" in reason and "airspeed_wind (wind)" in reason
 
 
 def test_no_real_airspeed_wind(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     del log.topics["airspeed_wind"][1]
     src = one_log(tmp_path, log)["sources"][0]
     assert src["status"] == "excluded" and "no instance with a real airspeed" in src["reason"]
@@ -260,7 +257,7 @@ def test_no_real_airspeed_wind(tmp_path: Path, cfg: DictConfig, episode: Episode
 def test_truncated_and_corrupt_files_are_named(tmp_path: Path, cfg: DictConfig,
                                                episode: Episode) -> None:
     good = tmp_path / "good.ulg"
-    write_fixture(good, episode_topics(episode, cfg))
+    write_fixture(good, episode_topics(episode, FIXTURE, cfg.mapping))
     data = good.read_bytes()
     cut = tmp_path / "cut.ulg"
     cut.write_bytes(data[: len(data) - 7])
@@ -289,7 +286,7 @@ def test_truncated_and_corrupt_files_are_named(tmp_path: Path, cfg: DictConfig,
 
 def test_nan_actuators_split_and_are_reported(tmp_path: Path, cfg: DictConfig,
                                               episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     sv = log.topics["actuator_servos"][0]
     t = (sv["timestamp"].astype(np.int64) - START) / 1e6
     sv["control"][(t >= 25.0) & (t < 30.0), :4] = np.nan  # disarmed for 5 s
@@ -303,7 +300,7 @@ def test_nan_actuators_split_and_are_reported(tmp_path: Path, cfg: DictConfig,
 
 
 def test_bad_timestamps_are_handled(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     rates = log.topics["vehicle_angular_velocity"][0]
     rates = np.insert(rates, 100, rates[100])  # a duplicate row
     rates[[200, 201]] = rates[[201, 200]]  # two rows out of order
@@ -321,7 +318,7 @@ def test_bad_timestamps_are_handled(tmp_path: Path, cfg: DictConfig, episode: Ep
 
 def test_several_instances_are_reported(tmp_path: Path, cfg: DictConfig,
                                         episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     other = log.topics["vehicle_attitude"][0].copy()
     other["q"] = [1.0, 0.0, 0.0, 0.0]
     log.topics["vehicle_attitude"][1] = other
@@ -335,7 +332,7 @@ def test_several_instances_are_reported(tmp_path: Path, cfg: DictConfig,
 
 # -- segmentation and selection -------------------------------------------------------------
 def test_gap_and_reset_split_segments(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     lp = log.topics["vehicle_local_position"][0]
     t = (lp["timestamp"].astype(np.int64) - START) / 1e6
     log.topics["vehicle_local_position"][0] = lp[(t < 15.0) | (t > 16.0)]  # 1.2 s gap
@@ -357,7 +354,7 @@ def test_gap_and_reset_split_segments(tmp_path: Path, cfg: DictConfig, episode: 
 
 def test_short_and_slow_segments_are_dropped(tmp_path: Path, cfg: DictConfig,
                                              episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     lp = log.topics["vehicle_local_position"][0]
     t = (lp["timestamp"].astype(np.int64) - START) / 1e6
     lp["vx"][t < 5.0], lp["vy"][t < 5.0] = 1.0, 0.0  # on the ground
@@ -374,7 +371,7 @@ def test_short_and_slow_segments_are_dropped(tmp_path: Path, cfg: DictConfig,
 def test_selection_is_deterministic(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
     files = []
     for name, cut in (("b.ulg", 40.0), ("a.ulg", 60.0)):
-        log = episode_topics(episode, cfg)
+        log = episode_topics(episode, FIXTURE, cfg.mapping)
         lp = log.topics["vehicle_local_position"][0]
         t = (lp["timestamp"].astype(np.int64) - START) / 1e6
         log.topics["vehicle_local_position"][0] = lp[t <= cut]
@@ -394,7 +391,7 @@ def test_selection_is_deterministic(tmp_path: Path, cfg: DictConfig, episode: Ep
 
 def test_existing_dataset_needs_overwrite(tmp_path: Path, cfg: DictConfig,
                                           episode: Episode) -> None:
-    one_log(tmp_path, episode_topics(episode, cfg))
+    one_log(tmp_path, episode_topics(episode, FIXTURE, cfg.mapping))
     c = px4_cfg(f"input={tmp_path / 'a.ulg'}", f"root={tmp_path / 'out'}")
     with pytest.raises(ConversionError, match="overwrite=true"):
         convert_dataset(c)
@@ -404,7 +401,7 @@ def test_existing_dataset_needs_overwrite(tmp_path: Path, cfg: DictConfig,
 
 def test_command_line(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:
     (tmp_path / "in").mkdir()
-    write_fixture(tmp_path / "in" / "f.ulg", episode_topics(episode, cfg))
+    write_fixture(tmp_path / "in" / "f.ulg", episode_topics(episode, FIXTURE, cfg.mapping))
     out = tmp_path / "ds"
     proc = subprocess.run([sys.executable, "-m", "ustar.data.px4", f"input={tmp_path / 'in'}",
                            f"root={out}", f"hydra.run.dir={tmp_path / 'hydra'}"],
@@ -420,7 +417,7 @@ def test_command_line(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None
 
 def test_topic_without_expected_field_is_excluded(tmp_path: Path, cfg: DictConfig,
                                                   episode: Episode) -> None:
-    log = episode_topics(episode, cfg)
+    log = episode_topics(episode, FIXTURE, cfg.mapping)
     wind = log.topics["airspeed_wind"]
     fields = [f for f in log.formats["airspeed_wind"] if f[1] != "windspeed_east"]
     log.formats["airspeed_wind"] = fields

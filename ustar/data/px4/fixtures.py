@@ -20,11 +20,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig
 
 from ustar.channels import CONTROL_NAMES, RATES, STATE_NAMES, VELOCITY, WIND_NAMES
 from ustar.data.episodes import Episode
-from ustar.data.px4.convert import surface_matrix
+from ustar.data.px4.actuators import TORQUE_KEYS, surface_matrix
 from ustar.data.px4.ulog_writer import ULogWriter, field_dtype
 from ustar.frames import euler_to_quaternion, quaternion_to_dcm
 
@@ -89,7 +88,7 @@ def surface_params(surfaces: Sequence[Mapping[str, float]], prefix: str = "CA_SV
     params: dict[str, int | float] = {count_param: len(surfaces)}
     for i, s in enumerate(surfaces):
         params[f"{prefix}{i}_TYPE"] = int(s.get("type", 0))
-        for key in ("trq_r", "trq_p", "trq_y", "trim"):
+        for key in (*TORQUE_KEYS, "trim"):
             params[f"{prefix}{i}_{key.upper()}"] = float(s.get(key, 0.0))
     return params
 
@@ -99,35 +98,39 @@ def _sample(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(t, t_src, values[:, c]) for c in range(values.shape[1])], 1)
 
 
-def _times_us(cfg: DictConfig, duration_s: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+def _times_us(start_us: int, duration_s: float,
+              rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Sample times (s from episode start) and their log timestamps (us since boot)."""
     n = int(np.floor(duration_s * rate_hz + 1e-9)) + 1
     t = np.arange(n) / rate_hz
-    return t, int(cfg.fixture.start_us) + np.round(t * 1e6).astype(np.uint64)
+    return t, start_us + np.round(t * 1e6).astype(np.uint64)
 
 
-def episode_topics(episode: Episode, cfg: DictConfig,
+def episode_topics(episode: Episode, fixture: Mapping[str, Any], mapping: Mapping[str, Any],
                    surfaces: Sequence[Mapping[str, float]] | None = None) -> FixtureLog:
-    """The PX4 topics of a fixture log of `episode`, at the configured logging rates.
+    """The PX4 topics of a fixture log of `episode`, at the given logging rates.
 
     Args:
         episode: any episode in ustar channels (50 Hz); position offsets are irrelevant.
-        cfg: the composed ``px4`` config (``fixture`` and ``mapping`` sections).
-        surfaces: the airframe's surfaces (default ``cfg.fixture.surfaces``).
+        fixture: the fixture settings (``tests/px4_fixture.yaml``): ``rates_hz`` per topic
+            key, ``start_us``, ``surfaces``, ``rotor_count``, ``beta_only_bias_mps``.
+        mapping: the converter's ``mapping`` settings (``signs`` and the ``param_*``
+            names), whose mapping the servo channels invert.
+        surfaces: the airframe's surfaces (default ``fixture["surfaces"]``).
 
     Returns:
         The rows per topic and instance plus the ``CA_SV_CS*`` / ``CA_ROTOR_COUNT`` params.
     """
-    fx, mp = cfg.fixture, cfg.mapping
-    surfaces = list(surfaces if surfaces is not None else fx.surfaces)
-    rates = fx.rates_hz
+    surfaces = list(surfaces if surfaces is not None else fixture["surfaces"])
+    rates = fixture["rates_hz"]
+    start_us = int(fixture["start_us"])
     t_ep = episode.t - episode.t[0]
     duration = float(t_ep[-1])
     s = {n: episode.states[:, i] for i, n in enumerate(STATE_NAMES)}
     topics: dict[str, dict[int, np.ndarray]] = {}
 
     def rows(topic: str, rate_key: str) -> tuple[np.ndarray, np.ndarray]:
-        t, stamp = _times_us(cfg, duration, float(rates[rate_key]))
+        t, stamp = _times_us(start_us, duration, float(rates[rate_key]))
         out = np.zeros(t.shape[0], topic_dtype(topic))
         out["timestamp"] = stamp
         out["timestamp_sample"] = stamp
@@ -161,9 +164,9 @@ def episode_topics(episode: Episode, cfg: DictConfig,
     # Servos: u = pinv(E_n) (torque commands) + trim, the inverse of the converter's mapping.
     c = {n: episode.controls[:, i] for i, n in enumerate(CONTROL_NAMES)}
     E_n, trim = surface_matrix(surfaces)  # (3, n) roll/pitch/yaw rows normalised, (n,)
-    signs = mp.signs
-    torque = np.stack([c["aileron"] / signs.aileron, c["elevator"] / signs.elevator,
-                       c["rudder"] / signs.rudder], 1)  # (T, 3) in PX4 FRD
+    signs = {a: float(mapping["signs"][a]) for a in ("aileron", "elevator", "rudder")}
+    torque = np.stack([c["aileron"] / signs["aileron"], c["elevator"] / signs["elevator"],
+                       c["rudder"] / signs["rudder"]], 1)  # (T, 3) in PX4 FRD
     servo = torque @ np.linalg.pinv(E_n).T + trim  # (T, n)
     t, sv = rows("actuator_servos", "servos")
     sv["control"][:, : servo.shape[1]] = _sample(t_ep, servo, t)
@@ -171,7 +174,7 @@ def episode_topics(episode: Episode, cfg: DictConfig,
     topics["actuator_servos"] = {0: sv}
 
     t, mo = rows("actuator_motors", "motors")
-    n_motor = int(fx.rotor_count)
+    n_motor = int(fixture["rotor_count"])
     mo["control"][:] = np.nan
     mo["control"][:, :n_motor] = np.interp(t, t_ep, c["throttle"])[:, None]
     topics["actuator_motors"] = {0: mo}
@@ -183,13 +186,13 @@ def episode_topics(episode: Episode, cfg: DictConfig,
     real["windspeed_east"] = np.interp(t, t_ep, w["wind_e"])
     real["source"] = 1
     beta = real.copy()
-    beta["windspeed_north"] += float(fx.beta_only_bias_mps)
-    beta["windspeed_east"] -= float(fx.beta_only_bias_mps)
+    beta["windspeed_north"] += float(fixture["beta_only_bias_mps"])
+    beta["windspeed_east"] -= float(fixture["beta_only_bias_mps"])
     beta["source"] = 0
     topics["airspeed_wind"] = {0: beta, 1: real}
 
-    params = surface_params(surfaces, str(mp.param_prefix), str(mp.param_count))
-    params[str(mp.param_rotor_count)] = n_motor
+    params = surface_params(surfaces, str(mapping["param_prefix"]), str(mapping["param_count"]))
+    params[str(mapping["param_rotor_count"])] = n_motor
     return FixtureLog(topics=topics, params=params,
                       info={"sys_name": "PX4", "ver_hw": "USTAR_FIXTURE"})
 
@@ -235,7 +238,8 @@ def write_fixture(path: str | os.PathLike[str], log: FixtureLog,
             w.write_sync()
 
 
-def synthetic_episode(cfg: DictConfig, duration_s: float, episode_id: int = 0) -> Episode:
+def synthetic_episode(settings: Mapping[str, float], duration_s: float, rate_hz: float = 50.0,
+                      episode_id: int = 0) -> Episode:
     """A smooth, kinematically consistent episode without JSBSim (fast tests, benchmark).
 
     Coordinated turns (yaw rate g tan(phi) / V), a pitch oscillation and elevator doublets;
@@ -243,20 +247,22 @@ def synthetic_episode(cfg: DictConfig, duration_s: float, episode_id: int = 0) -
     attitude, and the position is its trapezoidal integral (as SPEC §1.1).
 
     Args:
-        cfg: the composed ``px4`` config (``fixture.synthetic`` and ``rate_hz``).
+        settings: the flight (``synthetic`` in ``tests/px4_fixture.yaml``): airspeed, bank,
+            pitch, doublet, throttle and wind amplitudes and periods.
         duration_s: episode length.
+        rate_hz: sample rate.
         episode_id: id of the returned episode.
     """
-    sy = cfg.fixture.synthetic
-    dt = 1.0 / float(cfg.rate_hz)
+    sy = {k: float(v) for k, v in settings.items()}
+    dt = 1.0 / float(rate_hz)
     t = np.arange(round(duration_s / dt) + 1) * dt
     two_pi = 2.0 * np.pi
-    wb, wp = two_pi / sy.bank_period_s, two_pi / sy.pitch_period_s
-    V = float(sy.airspeed_mps)
-    phi = sy.bank_rad * np.sin(wb * t)
-    theta = sy.pitch_rad + sy.pitch_amp_rad * np.sin(wp * t)
-    dphi = sy.bank_rad * wb * np.cos(wb * t)
-    dtheta = sy.pitch_amp_rad * wp * np.cos(wp * t)
+    wb, wp = two_pi / sy["bank_period_s"], two_pi / sy["pitch_period_s"]
+    V = sy["airspeed_mps"]
+    phi = sy["bank_rad"] * np.sin(wb * t)
+    theta = sy["pitch_rad"] + sy["pitch_amp_rad"] * np.sin(wp * t)
+    dphi = sy["bank_rad"] * wb * np.cos(wb * t)
+    dtheta = sy["pitch_amp_rad"] * wp * np.cos(wp * t)
     dpsi = GRAVITY_MPS2 * np.tan(phi) / V
     psi = np.concatenate([[0.0], np.cumsum(0.5 * (dpsi[1:] + dpsi[:-1]) * dt)])
     # Euler-angle rates -> body rates (ZYX kinematics).
@@ -272,18 +278,18 @@ def synthetic_episode(cfg: DictConfig, duration_s: float, episode_id: int = 0) -
     pos = np.concatenate([np.zeros((1, 3)),
                           np.cumsum(0.5 * (v_ned[1:] + v_ned[:-1]) * dt, axis=0)])
     states = np.column_stack([u, v, w, p, q, r, phi, theta, psi, pos])
-    phase = np.mod(t, sy.doublet_every_s)
-    doublet = sy.doublet_amp * (np.where(phase < 1.0, 1.0, 0.0) - np.where(
+    phase = np.mod(t, sy["doublet_every_s"])
+    doublet = sy["doublet_amp"] * (np.where(phase < 1.0, 1.0, 0.0) - np.where(
         (phase >= 1.0) & (phase < 2.0), 1.0, 0.0))
     controls = np.column_stack([
-        -0.05 + doublet,                                  # elevator (nose-up trim)
-        0.3 * phi / max(sy.bank_rad, 1e-9) * 0.5,         # aileron follows the bank
-        0.05 * np.sin(0.9 * t),                           # rudder
-        sy.throttle + sy.throttle_amp * np.sin(0.2 * t),  # throttle
+        -0.05 + doublet,                                        # elevator (nose-up trim)
+        0.3 * phi / max(sy["bank_rad"], 1e-9) * 0.5,            # aileron follows the bank
+        0.05 * np.sin(0.9 * t),                                 # rudder
+        sy["throttle"] + sy["throttle_amp"] * np.sin(0.2 * t),  # throttle
     ])
-    ww = two_pi / sy.wind_period_s
-    wind = np.column_stack([sy.wind_n_mps + sy.wind_amp_mps * np.sin(ww * t),
-                            sy.wind_e_mps + sy.wind_amp_mps * np.cos(ww * t),
+    ww = two_pi / sy["wind_period_s"]
+    wind = np.column_stack([sy["wind_n_mps"] + sy["wind_amp_mps"] * np.sin(ww * t),
+                            sy["wind_e_mps"] + sy["wind_amp_mps"] * np.cos(ww * t),
                             np.zeros_like(t)])
     params: dict[str, Any] = {"kind": "synthetic", "duration_s": float(duration_s)}
     return Episode(id=episode_id, subset="synthetic", t=t, states=states,

@@ -1,0 +1,7 @@
+"""The one error type of the PX4 converter."""
+
+from __future__ import annotations
+
+
+class ConversionError(RuntimeError):
+    """A log cannot be converted; the message names the file, what is wrong and the fix."""
