@@ -9,7 +9,7 @@ from ustar.data.generate import compose_dataset_config, to_spec
 from ustar.data.generation import actuators, massprops, sim
 from ustar.data.generation.wind import ou_wind
 
-pytestmark = pytest.mark.jsbsim
+# every test that flies JSBSim carries the jsbsim marker; the rest need no simulator
 
 
 def spec_with(*overrides: str) -> dict:
@@ -32,6 +32,7 @@ def only_profile(spec: dict, name: str, episode_id: int = 0, **extra: object) ->
                                              "fcs/right-aileron-pos-rad", "fcs/rudder-pos-rad"))
 
 
+@pytest.mark.jsbsim
 def test_kinematic_position_matches_jsbsim_local_position(spec10):
     cols, _ = sim.simulate_episode(spec10, 3)
     for axis in "ned":
@@ -40,6 +41,7 @@ def test_kinematic_position_matches_jsbsim_local_position(spec10):
     assert np.abs(cols["pos_n"]).max() + np.abs(cols["pos_e"]).max() > 400.0  # it did fly
 
 
+@pytest.mark.jsbsim
 def test_initial_state_is_trim_plus_perturbation(spec10):
     cols, params = sim.simulate_episode(spec10, 5)
     trim, d = params["trim"], params["perturbation"]
@@ -51,6 +53,7 @@ def test_initial_state_is_trim_plus_perturbation(spec10):
     assert abs(d["u_mps"]) <= 1.0 and abs(d["phi_rad"]) <= 0.03
 
 
+@pytest.mark.jsbsim
 @pytest.mark.parametrize(("profile", "channel", "axis", "surface"), [
     ("elevator_doublet", "elevator", "q", "fcs/elevator-pos-rad"),
     ("aileron_doublet", "aileron", "p", "fcs/left-aileron-pos-rad"),
@@ -73,6 +76,7 @@ def test_doublet_moves_its_surface_and_the_aircraft_answers_on_its_axis(
     assert resp[axis] == max(resp.values()) and resp[axis] > 1.2 * sorted(resp.values())[1]
 
 
+@pytest.mark.jsbsim
 def test_backlash_inverse_returns_the_elevator_to_trim(spec10):
     on, _ = only_profile(to_spec(spec10), "elevator_doublet", 1)
     spec_off = to_spec(spec10)
@@ -89,6 +93,7 @@ def test_backlash_inverse_returns_the_elevator_to_trim(spec10):
     assert np.abs(pos_on[settled] - want[settled]).max() < 1e-3
 
 
+@pytest.mark.jsbsim
 def test_delay_shifts_applied_controls_by_d_steps(spec10):
     d = 7
     a, _ = sim.simulate_episode(spec10, 4, {"delay_steps": 0})
@@ -102,6 +107,7 @@ def test_delay_shifts_applied_controls_by_d_steps(spec10):
     assert not np.allclose(a["q"], b["q"])                         # and the aircraft feels it
 
 
+@pytest.mark.jsbsim
 def test_mass_and_inertia_scale_take_effect_in_jsbsim():
     spec = spec_with()
     ref = sim.mass_reference(spec)
@@ -118,6 +124,7 @@ def test_mass_and_inertia_scale_take_effect_in_jsbsim():
         massprops.placement(ref, 0.9)
 
 
+@pytest.mark.jsbsim
 def test_density_override_is_scale_times_standard_every_step(spec10):
     reads = ("atmosphere/rho-slugs_ft3", "atmosphere/P-psf", "atmosphere/T-R")
     scale = 1.07 * 0.9
@@ -159,6 +166,7 @@ def test_ou_wind_filter_equals_the_explicit_recursion_bit_for_bit():
         assert np.array_equal(got, dev + mu)
 
 
+@pytest.mark.jsbsim
 def test_ood_noise_differs_from_test_only_in_observation_noise():
     spec = spec_with("episode_s=4")
     a, pa = sim.simulate_episode(spec, spec["subsets"]["test"]["first_id"] + 1)
@@ -254,6 +262,7 @@ def spec40() -> dict:
     return spec_with()
 
 
+@pytest.mark.jsbsim
 def test_chain_model_reproduces_jsbsim_surfaces_with_and_without_compensation(spec10):
     """The reference for 'ideal' is the chain model: it must be JSBSim's FCS exactly."""
     spec_off = to_spec(spec10)
@@ -267,6 +276,7 @@ def test_chain_model_reproduces_jsbsim_surfaces_with_and_without_compensation(sp
     assert np.abs(off["fcs/left-aileron-pos-rad"]["err"]).max() > 0.1
 
 
+@pytest.mark.jsbsim
 @pytest.mark.parametrize("profile", ["elevator_doublet", "aileron_doublet", "rudder_doublet",
                                      "throttle_step", "multi_axis_chirp", "delayed_chirp"])
 def test_every_surface_follows_its_ideal_surface(spec40, profile):
@@ -305,6 +315,7 @@ def test_surfaces_follow_synthetic_commands_without_jsbsim():
             assert np.abs(raw).max() > 3 * bound   # uncompensated it would fail
 
 
+@pytest.mark.jsbsim
 def test_actuator_config_matches_c172x_xml(spec10):
     import xml.etree.ElementTree as ET
     from pathlib import Path
