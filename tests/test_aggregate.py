@@ -315,3 +315,46 @@ def test_figure12_marks_reference_hatched_variants_and_clear_minima(
     # seed 42: one-step E5 0.0055 is only 1.8 % below E2 0.0056 -> no star; rollout E5 18.8
     # vs E3 20.8, 20 s E3 2.64 vs E5 3.546, runtime E5 0.0266 vs E3 0.030 -> starred
     assert stars == [None, 2, 1, 2]
+
+
+def test_figure12_reads_at_a_glance(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import ustar.eval.summary as agg
+
+    drawn = {}
+    real_save = agg.save_figure
+
+    def keep(fig, path, **kw):  # records the figure, then saves it
+        drawn[Path(path).name] = fig
+        return real_save(fig, path, **kw)
+
+    monkeypatch.setattr(agg, "save_figure", keep)
+    root = make_multirun(tmp_path)
+    # E5's run config describes its network (train.py writes the resolved config)
+    net = ("model:\n  net:\n    physics: {mass_kg: 1.0}\n    encoder: {name: gru}\n"
+           "    gate: {hidden: 64}\n    uncertainty: {hidden: 128}\n")
+    for s in SEEDS:
+        (root / "2024-01-01_00-00-00" / f"experiment=E5,seed={s}" / "config.yaml") \
+            .write_text(f"name: E5\nseed: {s}\ninit_from: null\n{net}")
+    aggregate(root)
+    fig = drawn[agg.FIG12_NAME]
+    for ax in fig.axes:
+        ticks = [t.get_text() for t in ax.get_xticklabels()]
+        # E2 and E3's configs say nothing about their network: the name alone
+        assert ticks == ["E2", "E3", "E5\nphys+GRU\n+gate+σ"]
+        assert ax.get_yscale() == "linear" and ax.get_ylim()[0] == 0.0  # lengths compare
+    assert [ax.get_ylabel() for ax in fig.axes] == ["[norm.]", "[m]", "[norm.]", "[ms]"]
+    fig14 = drawn[agg.FIG14_NAME]
+    assert [ax.get_ylabel() for ax in fig14.axes] == ["mean [norm.]", "mean [m]", "mean [norm.]"]
+
+
+@pytest.mark.parametrize(("key", "unit"), [
+    ("test/one_step_rmse", "norm."), ("test/rollout_pos_rmse_m", "m"),
+    ("test/rollout_pos_rmse_m_jsb", "m"), ("test/rollout_rmse@20s", "norm."),
+    ("test/picp95", "-"), ("cost/one_step_ms_b256", "ms"), ("test/rmse_q", "rad/s"),
+    ("test/rmse_pos_d", "m"), ("test/deriv_rmse_velocity", "m/s²"),
+    ("test/deriv_rmse_attitude", "rad/s"), ("test/mpiw95_velocity_mps", "m/s"),
+    ("test/nll", "nat"), ("gate/lambda", "-")])
+def test_metric_unit_from_its_key(key: str, unit: str) -> None:
+    from ustar.eval.summary import metric_unit
+
+    assert metric_unit(key) == unit

@@ -125,7 +125,36 @@ def test_trained_run_is_evaluated_with_every_output(jsbsim_cfg, tmp_path: Path) 
     report = (out / "report.md").read_text()
     assert "ood_noise (stored-noise diagnostic control)" in report
     assert "fig05_grouped_rmse.png" in report
+    assert "| subset | one-step RMSE [norm.] | velocity RMSE [m/s] |" in report
+    assert "reference gap [m]" in report and "(JSBSim ref.)" not in report
     assert list((tmp_path / "run" / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_report_columns_have_units_and_one_number_format() -> None:
+    from omegaconf import OmegaConf
+
+    from ustar.eval.report import format_column, report_markdown
+
+    # four significant digits, trailing zeros kept, one notation per column
+    assert format_column([0.0223, 0.0034, None], 4) == ["0.02230", "0.003400", "–"]
+    assert format_column([3.7424e-07, 2.2e-04], 4) == ["3.742e-07", "2.200e-04"]
+    assert format_column([126.59, 9.99996, float("nan")], 4) == ["126.6", "10.00", "–"]
+    metrics = {"test/one_step_rmse": 0.013571, "ood_wind/one_step_rmse": 0.0168,
+               "test/rmse_attitude_rad": 3.7424e-07, "ood_wind/rmse_attitude_rad": 0.0002,
+               "test/rollout_pos_rmse_m": 26.957, "test/rollout_pos_rmse_m_jsb": 26.9581,
+               "test/position_reference_gap_m": 6.65e-05, "test/diverged_episodes": 0.0,
+               "test/rollout_rmse@0.5s": 0.0259293, "ood_wind/rollout_rmse@0.5s": 0.1}
+    md = report_markdown(Path("run"), OmegaConf.create({"name": "E5", "seed": 42}), metrics,
+                         ["test", "ood_wind"], ["ood_wind"], [])
+    table = md.split("## One-step and rollout")[1].split("##")[0]
+    header = next(line for line in table.splitlines() if line.startswith("| subset"))
+    assert all("[" in h for h in header.strip("| ").split(" | ")[1:])  # a unit per column
+    assert "| test | 0.01357 | – | – | 3.742e-07 | – | 26.96 | 6.650e-05 | – | 0 |" in table
+    assert "| ood_wind (stored-noise diagnostic control) | 0.01680 | – | – | 2.000e-04 |" \
+        in table
+    # the JSBSim-reference RMSE is explained beside the table, with its value
+    assert "26.96 m on test (`rollout_pos_rmse_m_jsb`" in table
+    assert "| subset | h = 0.5 s [norm.] |" in md and "| test | 0.02593 |" in md
 
 
 def test_eval_cli_subset_and_aggregate(cfg, tmp_path: Path) -> None:

@@ -5,6 +5,11 @@ pyplot: no global state, no GUI backend, safe in worker processes), saves the PN
 atomically (temporary file in the same folder, then rename) and returns the `Figure`,
 so the caller can also log it to TensorBoard (``SummaryWriter.add_figure``). Figure
 numbers refer to SPEC §4.1.
+
+Conventions: panels fill their grid (no empty cell: 5 states are 5 rows, not a 2x3 grid
+with a hole); every numeric axis is labelled with its unit in brackets, ``t [s]``
+included, ``[-]`` for a dimensionless quantity and ``[norm.]`` for the normalised units of
+SPEC §4 (errors divided by the training state std).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ustar.types import STATE_NAMES, UNITS
+from ustar.types import STATE_GROUPS, STATE_NAMES, UNITS
 
 __all__ = [
     "plot_derivatives",
@@ -29,7 +34,7 @@ __all__ = [
     "plot_reliability",
     "plot_seed_intervals",
     "plot_states",
-    "plot_trajectory_3d",
+    "plot_trajectory",
     "plot_variant_comparison",
     "save_figure",
 ]
@@ -68,14 +73,46 @@ def _check_series(t: np.ndarray, name: str, a: np.ndarray, channels: int) -> Non
                          f"got {a.shape}")
 
 
-def _grid(n: int) -> tuple[int, int]:
-    cols = 3 if n > 4 else n
-    return -(-n // cols), cols
+def _grid(n: int, max_cols: int = 3) -> tuple[int, int]:
+    """Rows and columns for `n` panels with no empty cell: the widest exact fit.
+
+    12 -> 4x3, 6 -> 2x3, 4 -> 2x2, 5 -> 5x1 (a prime count gets one column).
+    """
+    cols = max(c for c in range(1, min(max_cols, n) + 1) if n % c == 0)
+    return n // cols, cols
 
 
 def _label(name: str) -> str:
     unit = UNITS.get(name)
     return f"{name} [{unit}]" if unit else name
+
+
+def _rate_unit(unit: str) -> str:
+    """Unit of a time derivative: m/s -> m/s², rad -> rad/s."""
+    return f"{unit[:-2]}/s²" if unit.endswith("/s") else f"{unit}/s"
+
+
+def _series_axes(n: int, title: str) -> tuple[Figure, np.ndarray]:
+    """A figure of `n` time-series panels on a full grid sharing the time axis (t [s])."""
+    rows, cols = _grid(n)
+    width = 4.4 * cols if cols > 1 else 8.0
+    fig = Figure(figsize=(width, 1.6 * rows + 0.9), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    for ax in axes.ravel():
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig, axes.ravel()
+
+
+def _legend(fig: Figure, axes: np.ndarray) -> None:
+    """One legend for all panels, below them (it never covers a curve or the title)."""
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=8,
+               frameon=False)
 
 
 def plot_states(path: PathLike, t: np.ndarray, truth: np.ndarray,
@@ -95,45 +132,48 @@ def plot_states(path: PathLike, t: np.ndarray, truth: np.ndarray,
         a = _arr(x, label, 2)
         _check_series(t, label, a, len(names))
         data.append((label, a, color, style))
-    rows, cols = _grid(len(names))
-    fig = Figure(figsize=(4.0 * cols, 2.2 * rows), layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False, sharex=True).ravel()
-    for i, name in enumerate(names):
-        ax = axes[i]
+    fig, axes = _series_axes(len(names), title)
+    for ax, (i, name) in zip(axes, enumerate(names)):
         for label, a, color, style in data:
             ax.plot(t, a[:, i], style, color=color, lw=1.0, label=label)
         ax.set_ylabel(_label(name), fontsize=8)
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    for ax in axes[max(0, len(names) - cols):len(names)]:
-        ax.set_xlabel("t [s]")
-    axes[0].legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
+    _legend(fig, axes)
     save_figure(fig, path)
     return fig
 
 
 def plot_grouped_rmse(path: PathLike, rmse: Mapping[str, Mapping[str, float]],
-                      title: str = "Grouped RMSE per subset") -> Figure:
+                      controls: Sequence[str] = (),
+                      title: str = "Grouped one-step RMSE per subset") -> Figure:
     """Fig. 5: one bar panel per state group (each in its unit), bars per subset.
 
     Args:
-        rmse: ``{subset: {group: value}}``, e.g. ``{"test": {"velocity_mps": 0.1, ...}}``.
+        rmse: ``{subset: {group: value}}``, e.g. ``{"test": {"velocity_mps": 0.1, ...}}``;
+            a group of `ustar.types.STATE_GROUPS` gets its unit on the y axis.
+        controls: subsets drawn hatched and labelled "(control)" (the diagnostic controls).
     """
     if not rmse:
         raise ValueError("plot_grouped_rmse needs at least one subset")
     subsets = list(rmse)
     groups = list(next(iter(rmse.values())))
-    fig = Figure(figsize=(3.2 * len(groups), 3.2), layout="constrained")
-    axes = fig.subplots(1, len(groups), squeeze=False).ravel()
-    colors = [f"C{i}" for i in range(len(subsets))]
+    rows, cols = _grid(len(groups), max_cols=4)
+    fig = Figure(figsize=(3.2 * cols, 3.0 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    ticks = [f"{s}\n(control)" if s in controls else s for s in subsets]
     for ax, group in zip(axes, groups):
         values = [float(rmse[s].get(group, np.nan)) for s in subsets]
-        ax.bar(range(len(subsets)), values, color=colors)
-        ax.set_xticks(range(len(subsets)), subsets, rotation=30, ha="right", fontsize=8)
-        ax.set_title(group, fontsize=9)
-    axes[0].set_ylabel("RMSE")
+        bars = ax.bar(range(len(subsets)), values, color=[f"C{i}" for i in range(len(subsets))])
+        for bar, s in zip(bars, subsets):
+            if s in controls:
+                bar.set_hatch("//")
+                bar.set_alpha(0.6)
+        ax.set_xticks(range(len(subsets)), ticks, rotation=30, ha="right", fontsize=8)
+        members = STATE_GROUPS.get(group)
+        unit = UNITS.get(STATE_NAMES[members[0]], "") if members else ""
+        ax.set_title(group.split("_")[0] if members else group, fontsize=9)
+        ax.set_ylabel(f"RMSE [{unit}]" if unit else "RMSE", fontsize=8)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
+        ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title)
     save_figure(fig, path)
     return fig
@@ -146,17 +186,13 @@ def plot_derivatives(path: PathLike, t: np.ndarray, truth: np.ndarray, pred: np.
     a, b = _arr(truth, "truth", 2), _arr(pred, "pred", 2)
     _check_series(t, "truth", a, len(names))
     _check_series(t, "pred", b, len(names))
-    rows, cols = _grid(len(names))
-    fig = Figure(figsize=(4.0 * cols, 2.2 * rows), layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False, sharex=True).ravel()
-    for i, name in enumerate(names):
-        axes[i].plot(t, a[:, i], color=TRUTH, lw=1.0, label="clean")
-        axes[i].plot(t, b[:, i], "--", color=ROLLOUT, lw=1.0, label="predicted")
-        axes[i].set_ylabel(f"d{name}/dt", fontsize=8)
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(title or "Derivative comparison")
+    fig, axes = _series_axes(len(names), title or "Derivative comparison")
+    for ax, (i, name) in zip(axes, enumerate(names)):
+        ax.plot(t, a[:, i], color=TRUTH, lw=1.0, label="clean")
+        ax.plot(t, b[:, i], "--", color=ROLLOUT, lw=1.0, label="predicted (one-step)")
+        unit = UNITS.get(name)
+        ax.set_ylabel(f"d{name}/dt [{_rate_unit(unit)}]" if unit else f"d{name}/dt", fontsize=8)
+    _legend(fig, axes)
     save_figure(fig, path)
     return fig
 
@@ -189,7 +225,7 @@ def plot_maneuver_segment(path: PathLike, t: np.ndarray, truth: np.ndarray,
     if score is not None:
         s = _arr(score, "score", 1)
         axes[-1].plot(t[view], s[view], color="tab:purple", lw=1.0)
-        axes[-1].set_ylabel("maneuver score", fontsize=8)
+        axes[-1].set_ylabel("maneuver score [-]", fontsize=8)
         axes[-1].set_ylim(0, 1)
     for ax in axes:
         ax.axvspan(t[start], t[stop - 1], color="orange", alpha=0.2)
@@ -200,47 +236,70 @@ def plot_maneuver_segment(path: PathLike, t: np.ndarray, truth: np.ndarray,
     return fig
 
 
-def plot_trajectory_3d(path: PathLike, truth_ned: np.ndarray, rollout_ned: np.ndarray,
-                       reference_ned: np.ndarray | None = None, title: str = "") -> Figure:
-    """Fig. 8: 3-D trajectory (east, north, altitude = -down), truth vs rollout.
+def plot_trajectory(path: PathLike, t: np.ndarray, truth_ned: np.ndarray,
+                    rollout_ned: np.ndarray, reference_ned: np.ndarray | None = None,
+                    title: str = "") -> Figure:
+    """Fig. 8: the trajectory as a top view (east, north; equal scales) and the altitude
+    (= -down) over time, truth vs rollout.
 
-    Shapes: (T, 3) NED positions in metres; `reference_ned` e.g. the JSBSim local one.
+    Two panels, not one 3-D plot: an episode climbs or sinks tens of metres while it
+    flies kilometres, so a 3-D box flattens the altitude to nothing.
+
+    Shapes: t (T,); (T, 3) NED positions in metres; `reference_ned` e.g. JSBSim's own.
     """
+    t = _arr(t, "t", 1)
     lines = [("truth", truth_ned, TRUTH, "-"), ("rollout", rollout_ned, ROLLOUT, "--"),
              ("JSBSim reference", reference_ned, REF, ":")]
-    fig = Figure(figsize=(6.5, 5.5), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
+    fig = Figure(figsize=(11.0, 4.6), layout="constrained")
+    top, alt = fig.subplots(1, 2, width_ratios=(1.0, 1.3))
     for label, x, color, style in lines:
         if x is None:
             continue
         a = _arr(x, label, 2)
-        if a.shape[1] != 3:
-            raise ValueError(f"{label} positions must have shape (T, 3), got {a.shape}")
-        ax.plot(a[:, 1], a[:, 0], -a[:, 2], style, color=color, lw=1.2, label=label)
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_zlabel("altitude [m]")
-    ax.legend(fontsize=8)
+        if a.shape != (t.size, 3):
+            raise ValueError(f"{label} positions must have shape (T={t.size}, 3), "
+                             f"got {a.shape}")
+        top.plot(a[:, 1], a[:, 0], style, color=color, lw=1.2, label=label)
+        alt.plot(t, -a[:, 2], style, color=color, lw=1.2, label=label)
+    first = _arr(truth_ned, "truth", 2)[0]
+    top.plot(first[1], first[0], "o", color=TRUTH, ms=5, label="start")
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_xlabel("east [m]")
+    top.set_ylabel("north [m]")
+    top.set_title("top view", fontsize=9)
+    alt.set_xlabel("t [s]")
+    alt.set_ylabel("altitude = -pos_d [m]")
+    alt.set_title("altitude", fontsize=9)
+    for ax in (top, alt):
+        ax.grid(True, alpha=0.3)
+    top.legend(fontsize=8)
     fig.suptitle(title or "Trajectory")
     save_figure(fig, path)
     return fig
 
 
 def plot_horizon_error(path: PathLike, horizons_s: np.ndarray,
-                       errors: Mapping[str, np.ndarray], ylabel: str = "RMSE (normalised)",
-                       log: bool = True, title: str = "Horizon-wise error") -> Figure:
+                       errors: Mapping[str, np.ndarray], ylabel: str = "RMSE [norm.]",
+                       log: bool = True, controls: Sequence[str] = (),
+                       title: str = "Horizon-wise error") -> Figure:
     """Fig. 9: error against rollout horizon, one line per subset.
+
+    The `controls` (diagnostic control subsets, e.g. ``ood_noise``, whose curve may equal
+    ``test``'s) are drawn dashed on top, so the curve under them stays visible.
 
     Shapes: horizons_s (K,); each errors[subset] (K,).
     """
     h = _arr(horizons_s, "horizons_s", 1)
     fig = Figure(figsize=(6.5, 4.0), layout="constrained")
     ax = fig.add_subplot()
-    for subset, e in errors.items():
+    for i, (subset, e) in enumerate(errors.items()):
         a = _arr(e, f"errors[{subset!r}]", 1)
         if a.shape != h.shape:
             raise ValueError(f"errors[{subset!r}] has {a.size} values for {h.size} horizons")
-        ax.plot(h, a, marker="o" if h.size <= 30 else None, ms=3, label=subset)
+        control = subset in controls
+        ax.plot(h, a, "--" if control else "-", color=f"C{i}",
+                lw=1.2 if control else 1.8, marker="o" if h.size <= 30 else None, ms=3,
+                zorder=3 if control else 2, label=f"{subset} (control)" if control else subset)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("horizon [s]")
@@ -255,26 +314,30 @@ def plot_horizon_error(path: PathLike, horizons_s: np.ndarray,
 def plot_one_step_intervals(path: PathLike, t: np.ndarray, truth: np.ndarray, mean: np.ndarray,
                             std: np.ndarray, z: float, names: Sequence[str] = STATE_NAMES,
                             title: str = "") -> Figure:
-    """Fig. 10: one-step means with their ``mean ± z·std`` intervals against the truth."""
+    """Fig. 10: one-step residuals (truth - mean) inside their ``±z·std`` band.
+
+    The residual, not the state: the interval is far narrower than a state's range, so
+    drawn around the mean it would be thinner than the line. Each panel's title gives
+    the share of samples inside the band (compare with the nominal coverage).
+    """
     t = _arr(t, "t", 1)
     arrays = {"truth": _arr(truth, "truth", 2), "mean": _arr(mean, "mean", 2),
               "std": _arr(std, "std", 2)}
     for k, a in arrays.items():
         _check_series(t, k, a, len(names))
-    m, s = arrays["mean"], arrays["std"]
-    rows, cols = _grid(len(names))
-    fig = Figure(figsize=(4.0 * cols, 2.2 * rows), layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False, sharex=True).ravel()
-    for i, name in enumerate(names):
-        axes[i].fill_between(t, m[:, i] - z * s[:, i], m[:, i] + z * s[:, i],
-                             color=ONE_STEP, alpha=0.25, lw=0, label=f"±{z:.2f}σ")
-        axes[i].plot(t, m[:, i], color=ONE_STEP, lw=1.0, label="mean")
-        axes[i].plot(t, arrays["truth"][:, i], color=TRUTH, lw=0.8, label="truth")
-        axes[i].set_ylabel(_label(name), fontsize=8)
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(title or "One-step means with intervals")
+    resid = arrays["truth"] - arrays["mean"]
+    half = z * arrays["std"]
+    fig, axes = _series_axes(len(names), title or "One-step residuals with intervals")
+    for ax, (i, name) in zip(axes, enumerate(names)):
+        ax.fill_between(t, -half[:, i], half[:, i], color=ONE_STEP, alpha=0.3, lw=0,
+                        label=f"±{z:.2f}σ interval")
+        ax.plot(t, resid[:, i], color=TRUTH, lw=0.7, label="truth - mean")
+        ax.axhline(0.0, color=ONE_STEP, lw=0.6)
+        inside = np.abs(resid[:, i]) <= half[:, i]
+        ax.set_title(f"inside: {100 * inside.mean():.1f} %", fontsize=8, loc="right")
+        unit = UNITS.get(name)
+        ax.set_ylabel(f"{name} residual [{unit}]" if unit else f"{name} residual", fontsize=8)
+    _legend(fig, axes)
     save_figure(fig, path)
     return fig
 
@@ -299,8 +362,8 @@ def plot_reliability(path: PathLike, nominal: np.ndarray,
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
     ax.set_aspect("equal")
-    ax.set_xlabel("nominal coverage")
-    ax.set_ylabel("observed coverage")
+    ax.set_xlabel("nominal coverage [-]")
+    ax.set_ylabel("observed coverage [-]")
     ax.legend(fontsize=8)
     ax.set_title(title)
     save_figure(fig, path)
@@ -310,36 +373,67 @@ def plot_reliability(path: PathLike, nominal: np.ndarray,
 def plot_variant_comparison(path: PathLike, variants: Sequence[str],
                             metrics: Mapping[str, np.ndarray],
                             runtime_ms: np.ndarray | None = None,
+                            labels: Sequence[str] | None = None,
+                            units: Mapping[str, str] | None = None,
+                            outlier_ratio: float | None = 3.0,
                             title: str = "Variant comparison") -> Figure:
-    """Fig. 12: one log-scale bar panel per metric, plus a linear runtime panel.
+    """Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
 
-    Shapes: each metrics[name] and runtime_ms (V,) with V = len(variants).
+    Bars start at zero so that their lengths compare. A bar above `outlier_ratio` times
+    the panel's median is cut at the top of the axis (marked by a zigzag, its value
+    printed), so that one outlier (E1, E6) does not flatten the bars that compete;
+    None draws every bar in full.
+
+    Args:
+        variants: V variant names (bar order).
+        metrics: ``{panel title: (V,) values}``.
+        runtime_ms: (V,) runtimes in ms, drawn as the last panel, or None.
+        labels: V tick labels (e.g. ``"E5\nphysics+GRU"``); default: `variants`.
+        units: ``{panel title: unit}`` for the y labels.
     """
     panels = dict(metrics)
+    units = dict(units or {})
     if runtime_ms is not None:
         panels["runtime [ms]"] = runtime_ms
+        units.setdefault("runtime [ms]", "ms")
     if not panels:
         raise ValueError("plot_variant_comparison needs at least one metric")
-    width = max(3.4, 0.5 * len(variants))  # room for one value label per bar
-    fig = Figure(figsize=(width * len(panels), 3.4), layout="constrained")
-    axes = fig.subplots(1, len(panels), squeeze=False).ravel()
+    ticks = list(labels) if labels is not None else list(variants)
+    if len(ticks) != len(variants):
+        raise ValueError(f"{len(ticks)} labels for {len(variants)} variants")
+    rows, cols = _grid(len(panels), max_cols=2 if len(panels) == 4 else 3)
+    width = max(4.5, 0.85 * len(variants))  # room for a two-line label under each bar
+    fig = Figure(figsize=(width * cols, 3.6 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, (name, values) in zip(axes, panels.items()):
         a = _arr(values, name, 1)
         if a.size != len(variants):
             raise ValueError(f"metric {name!r} has {a.size} values for {len(variants)} variants")
         ax.bar(range(len(variants)), a, color=[f"C{i}" for i in range(len(variants))])
-        positive = a[np.isfinite(a) & (a > 0)]
-        if name == "runtime [ms]" or positive.size == 0:
-            ax.set_ylim(bottom=0)  # runtime on a linear axis from zero
-        else:
-            # log scale so that E1's ~20x error shares an axis with the learned variants;
-            # bars start a whole decade below the smallest value, never at an arbitrary floor
-            ax.set_yscale("log")
-            ax.set_ylim(bottom=10.0 ** np.floor(np.log10(positive.min())))
+        finite = a[np.isfinite(a)]
+        top = float(finite.max()) if finite.size else 1.0
+        if outlier_ratio is not None and finite.size > 2:
+            top = min(top, outlier_ratio * float(np.median(finite)))
+        top = top * 1.18 if top > 0 else 1.0  # headroom for the value labels and a star
+        ax.set_ylim(0.0, top)
         for i, v in enumerate(a):
-            ax.annotate(f"{v:.3g}", (i, v), ha="center", va="bottom", fontsize=7)
-        ax.set_xticks(range(len(variants)), list(variants), fontsize=8)
-        ax.set_title(name, fontsize=9, pad=12)
+            if not np.isfinite(v):
+                ax.annotate("n/a", (i, 0), ha="center", va="bottom", fontsize=7)
+            elif v > top:  # cut: zigzag at the top edge, value inside the bar
+                zig_x = i + np.array([-0.4, -0.2, 0.0, 0.2, 0.4])
+                zig_y = top * (0.93 + 0.02 * np.array([0, 1, 0, 1, 0]))
+                ax.plot(zig_x, zig_y, color="white", lw=2.5, solid_capstyle="butt")
+                ax.annotate(f"{v:.3g} \u2191", (i, top * 0.88), ha="center", va="top",
+                            fontsize=7, bbox={"boxstyle": "round,pad=0.2", "fc": "white",
+                                              "ec": "none"})
+            else:
+                ax.annotate(f"{v:.3g}", (i, v), ha="center", va="bottom", fontsize=7)
+        ax.set_xticks(range(len(variants)), ticks, fontsize=7)
+        ax.set_title(name, fontsize=9)
+        unit = units.get(name)
+        ax.set_ylabel(f"[{unit}]" if unit else "", fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+        ax.set_axisbelow(True)
     fig.suptitle(title)
     save_figure(fig, path)
     return fig
@@ -360,8 +454,9 @@ def plot_gate_heatmap(path: PathLike, t: np.ndarray, gate: np.ndarray,
                       extent=(float(t[0]), float(t[-1]), -0.5, len(names) - 0.5),
                       interpolation="nearest")
     ax.set_yticks(range(len(names)), list(names))
+    ax.set_ylabel("gated state")
     ax.set_xlabel("t [s]")
-    fig.colorbar(image, ax=ax, label="gate g")
+    fig.colorbar(image, ax=ax, label="gate g [-]")
     ax.set_title(title or "Gate values")
     save_figure(fig, path)
     return fig
@@ -369,16 +464,19 @@ def plot_gate_heatmap(path: PathLike, t: np.ndarray, gate: np.ndarray,
 
 def plot_seed_intervals(path: PathLike, variants: Sequence[str],
                         panels: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                        units: Mapping[str, str] | None = None,
                         title: str = "Five-seed means with 95 % t intervals") -> Figure:
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
 
     Args:
         variants: V variant names.
         panels: ``{metric: (mean, ci_low, ci_high)}``, each (V,).
+        units: ``{metric: unit}`` for the y labels.
     """
     if not panels:
         raise ValueError("plot_seed_intervals needs at least one metric")
-    fig = Figure(figsize=(3.6 * len(panels), 3.4), layout="constrained")
+    units = units or {}
+    fig = Figure(figsize=(3.8 * len(panels), 3.4), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False).ravel()
     x = np.arange(len(variants))
     for ax, (name, (mean, low, high)) in zip(axes, panels.items()):
@@ -388,6 +486,8 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
         ax.errorbar(x, m, yerr=np.vstack([m - lo, hi - m]), fmt="o", capsize=4)
         ax.set_xticks(x, list(variants), fontsize=8)
         ax.set_title(name, fontsize=9)
+        unit = units.get(name)
+        ax.set_ylabel(f"mean [{unit}]" if unit else "mean", fontsize=8)
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title)
     save_figure(fig, path)

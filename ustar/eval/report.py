@@ -15,7 +15,7 @@ from ustar.eval.evaluate import SubsetResult
 from ustar.metrics.functional import gaussian_z
 from ustar.models.predictor import NextStatePredictor
 from ustar.runs import TENSORBOARD_DIR
-from ustar.types import STATE_GROUPS, STATE_NAMES
+from ustar.types import POSITION_SLICE, STATE_GROUPS, STATE_NAMES
 
 
 def _pick(results: SubsetResult, episode_id: int | None) -> Any:
@@ -44,12 +44,13 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
         save(figures.plot_states, name, ep.t, ep.states[:, shown], r.one_step[:, shown],
              r.rollout[:, shown], names=names, title=title)
 
+    controls = list(settings["diagnostic_subsets"])
     if "test" in results:
         r = _pick(results["test"], fig_cfg["id_episode"])
         states_fig(r, "fig03_id_prediction.png", f"ID test episode {r.episode.id}")
-        save(figures.plot_trajectory_3d, "fig08_trajectory_id.png",
-             r.episode.states[:, 9:12], r.rollout[:, 9:12],
-             title=f"3-D trajectory, test episode {r.episode.id}")
+        save(figures.plot_trajectory, "fig08_trajectory_id.png", r.episode.t,
+             r.episode.states[:, POSITION_SLICE], r.rollout[:, POSITION_SLICE],
+             title=f"Trajectory, test episode {r.episode.id}")
     wind = results.get("ood_wind")
     if wind is not None:
         r = _pick(wind, fig_cfg["ood_wind_episode"])
@@ -71,8 +72,9 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
                  x.episode.states[:, fast], x.rollout[:, fast], seg,
                  names=settings["maneuver"]["fast_states"], score=x.score,
                  title=f"Highest-scoring segment, episode {x.episode.id}")
-        save(figures.plot_trajectory_3d, "fig08_trajectory_ood_wind.png", ep.states[:, 9:12],
-             r.rollout[:, 9:12], title=f"3-D trajectory, wind-OOD episode {ep.id}")
+        save(figures.plot_trajectory, "fig08_trajectory_ood_wind.png", ep.t,
+             ep.states[:, POSITION_SLICE], r.rollout[:, POSITION_SLICE],
+             title=f"Trajectory, wind-OOD episode {ep.id}")
         if r.gate is not None:
             k = ~np.isnan(r.gate[:, 0])
             save(figures.plot_gate_heatmap, "fig13_gate_heatmap.png", ep.t[k], r.gate[k],
@@ -83,74 +85,137 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
                  {"ood_wind": observed})
     grouped = {s: {g: res.metrics[f"{s}/rmse_{g}"] for g in STATE_GROUPS}
                for s, res in results.items()}
-    save(figures.plot_grouped_rmse, "fig05_grouped_rmse.png", grouped)
+    save(figures.plot_grouped_rmse, "fig05_grouped_rmse.png", grouped, controls=controls)
     curves = {s: np.array([h["rmse"] for h in res.horizons]) for s, res in results.items()
               if res.horizons}
     if curves:
         n = min(len(c) for c in curves.values())
         save(figures.plot_horizon_error, "fig09_horizon_error.png",
-             np.arange(1, n + 1) * net.dt, {s: c[:n] for s, c in curves.items()})
+             np.arange(1, n + 1) * net.dt, {s: c[:n] for s, c in curves.items()},
+             ylabel="all-state RMSE at horizon h [norm.]", controls=controls)
     if net.probabilistic and "test" in results:
         r = _pick(results["test"], fig_cfg["id_episode"])
         k = ~np.isnan(r.one_step[:, 0])
         assert r.one_step_std is not None
+        coverage = settings["uncertainty"]["mpiw_coverage"]
         save(figures.plot_one_step_intervals, "fig10_one_step_intervals.png", r.episode.t[k],
              r.episode.states[k][:, shown], r.one_step[k][:, shown],
-             r.one_step_std[k][:, shown], gaussian_z(settings["uncertainty"]["mpiw_coverage"]),
-             names=names, title=f"One-step means with 95 % intervals, episode {r.episode.id}")
+             r.one_step_std[k][:, shown], gaussian_z(coverage), names=names,
+             title=f"One-step residuals with {100 * coverage:g} % intervals, test episode "
+                   f"{r.episode.id}")
     return written
+
+
+def format_column(values: Sequence[float | None], digits: int) -> list[str]:
+    """Format one table column: every real value with `digits` significant digits, and
+    one notation for the whole column.
+
+    The column is written in scientific notation when any of its non-zero values would
+    be in ``%g``'s (exponent < -4 or >= `digits`), else in fixed notation; trailing zeros
+    are kept, so that the digits read alike down the column. Missing or non-finite
+    values read "–".
+    """
+    finite = [float(v) for v in values if v is not None and math.isfinite(v)]
+    exps = [math.floor(math.log10(abs(float(f"{v:.{digits - 1}e}")))) for v in finite if v]
+    sci = any(e < -4 or e >= digits for e in exps)
+    out = []
+    for v in values:
+        if v is None or not math.isfinite(v):
+            out.append("–")
+        elif sci:
+            out.append(f"{v:.{digits - 1}e}")
+        else:
+            r = float(f"{v:.{digits - 1}e}")  # rounded first: 9.9996 -> 10.00, not 10.000
+            e = math.floor(math.log10(abs(r))) if r else 0
+            out.append(f"{v:.{max(0, digits - 1 - e)}f}")
+    return out
 
 
 def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
                     subsets: Sequence[str], diagnostic: Sequence[str],
-                    figure_paths: Sequence[Path]) -> str:
-    """``report.md``: the run's tables (SPEC §4) and its figures."""
-    def f(key: str, fmt: str = ".6g") -> str:
+                    figure_paths: Sequence[Path], digits: int = 4) -> str:
+    """``report.md``: the run's tables (SPEC §4) and its figures.
+
+    Every header carries its unit in brackets (``[norm.]``: the normalised units of
+    SPEC §4, ``[-]``: dimensionless); every real-valued column has `digits` significant
+    digits in one notation (`format_column`), counts are integers.
+    """
+    def value(key: str) -> float | None:
         v = metrics.get(key)
-        return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+        return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+    def one(key: str, count: bool = False) -> str:
+        v = value(key)
+        if count:
+            return "–" if v is None or not math.isfinite(v) else f"{v:.0f}"
+        return format_column([v], digits)[0]
 
     label = {s: s + (" (stored-noise diagnostic control)" if s in diagnostic else "")
              for s in subsets}
 
-    def subset_table(title: str, columns: Sequence[tuple[str, str, str]],
-                     intro: str | None = None) -> list[str]:
-        """A section with one row per subset; columns are (header, key suffix, format)."""
-        rows = [f"| {label[s]} | " + " | ".join(f(f"{s}/{key}", fmt) for _, key, fmt in columns)
-                + " |" for s in subsets]
+    def subset_table(title: str, columns: Sequence[tuple[str, str, bool]],
+                     intro: str | None = None, note: str | None = None) -> list[str]:
+        """A section with one row per subset; columns are (header, key suffix, is count)."""
+        cells = []
+        for _, key, count in columns:
+            vals = [value(f"{s}/{key}") for s in subsets]
+            cells.append(["–" if v is None or not math.isfinite(v) else f"{v:.0f}"
+                          for v in vals] if count else format_column(vals, digits))
+        rows = [f"| {label[s]} | " + " | ".join(c[i] for c in cells) + " |"
+                for i, s in enumerate(subsets)]
         return ["", f"## {title}", "", *([intro, ""] if intro else []),
                 "| subset | " + " | ".join(h for h, _, _ in columns) + " |",
-                "|---|" + "---|" * len(columns), *rows]
+                "|---|" + "---|" * len(columns), *rows, *(["", note] if note else [])]
 
-    g = ".6g"
-    lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`"]
+    lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`", "",
+             f"Units in brackets: [norm.] = divided by the training state std (SPEC §4), "
+             f"[-] = dimensionless. Real values have {digits} significant digits."]
+    ref = subsets[0]
     lines += subset_table("One-step and rollout (Table 5)", [
-        ("one-step RMSE (norm.)", "one_step_rmse", g), ("velocity m/s", "rmse_velocity_mps", g),
-        ("rates rad/s", "rmse_rates_radps", g), ("attitude rad", "rmse_attitude_rad", g),
-        ("position m", "rmse_position_m", g), ("rollout pos. RMSE m", "rollout_pos_rmse_m", ".2f"),
-        ("(JSBSim ref.)", "rollout_pos_rmse_m_jsb", ".2f"), ("20 s RMSE", "rollout_rmse@20s", g),
-        ("diverged", "diverged_episodes", ".0f")])
-    hs = [k.split("@")[1] for k in metrics if k.startswith(f"{subsets[0]}/rollout_rmse@")]
+        ("one-step RMSE [norm.]", "one_step_rmse", False),
+        ("velocity RMSE [m/s]", "rmse_velocity_mps", False),
+        ("rates RMSE [rad/s]", "rmse_rates_radps", False),
+        ("attitude RMSE [rad]", "rmse_attitude_rad", False),
+        ("position RMSE [m]", "rmse_position_m", False),
+        ("rollout pos. RMSE [m]", "rollout_pos_rmse_m", False),
+        ("reference gap [m]", "position_reference_gap_m", False),
+        ("20 s RMSE [norm.]", "rollout_rmse@20s", False),
+        ("diverged [episodes]", "diverged_episodes", True)],
+        note="One-step columns: the one-step prediction from clean history; grouped RMSE "
+             "in physical units. Rollout pos. RMSE: per-axis RMS error of the recursive "
+             "rollout's position against the kinematic reference (the recorded pos_n, "
+             "pos_e, pos_d). Reference gap: the RMS difference between that reference and "
+             "JSBSim's own local position, i.e. how much the two position references "
+             "disagree; measured against JSBSim's position instead, the rollout position "
+             f"RMSE is {one(f'{ref}/rollout_pos_rmse_m_jsb')} m on {ref} "
+             "(`rollout_pos_rmse_m_jsb` in metrics.json) and, when no episode diverged, "
+             "differs from the column by at most the gap.")
+    hs = [k.split("@")[1] for k in metrics if k.startswith(f"{ref}/rollout_rmse@")]
     if hs:
         lines += subset_table("Horizon-wise rollout RMSE over [0, h] (Table 7)",
-                              [(h, f"rollout_rmse@{h}", g) for h in hs])
+                              [(f"h = {h[:-1]} s [norm.]", f"rollout_rmse@{h}", False)
+                               for h in hs],
+                              intro="All-state RMSE of the rollout over its first h seconds.")
     if any(k.endswith("/picp95") for k in metrics):
         lines += subset_table("One-step uncertainty (Table 8)", [
-            ("NLL", "nll", g), ("PICP90", "picp90", g), ("PICP95", "picp95", g),
-            ("MPIW95 (norm.)", "mpiw95", g), ("calibration error", "calibration_error", g)])
+            ("NLL per element [nat]", "nll", False), ("PICP90 [-]", "picp90", False),
+            ("PICP95 [-]", "picp95", False), ("MPIW95 [norm.]", "mpiw95", False),
+            ("calibration error [-]", "calibration_error", False)])
     lines += subset_table("High-maneuver segments", [
-        ("segments", "maneuver_segments", ".0f"), ("samples", "maneuver_samples", ".0f"),
-        ("seconds", "maneuver_seconds", ".2f"), ("fast-state RMSE mean", "fast_state_rmse_mean", g),
-        ("SD", "fast_state_rmse_sd", g)])
+        ("segments", "maneuver_segments", True), ("samples", "maneuver_samples", True),
+        ("duration [s]", "maneuver_seconds", False),
+        ("fast-state RMSE mean [norm.]", "fast_state_rmse_mean", False),
+        ("fast-state RMSE SD [norm.]", "fast_state_rmse_sd", False)])
     if "gate/lambda" in metrics:
-        lines += subset_table("Gate", [(f"g_{n} mean", f"gate_mean_{n}", ".3f")
+        lines += subset_table("Gate", [(f"g_{n} mean [-]", f"gate_mean_{n}", False)
                                        for n in STATE_NAMES[:6]],
-                              intro=f"lambda: {f('gate/lambda')} (initial "
-                                    f"{f('gate/lambda_init')})")
-    lines += ["", "## Cost", "", f"parameters {f('cost/params', '.0f')}; one-step "
-              f"{f('cost/one_step_ms_b256', '.3f')} ms at batch 256, "
-              f"{f('cost/one_step_ms_b1', '.3f')} ms at batch 1; rollout "
-              f"{f('cost/rollout_ms_per_step', '.3f')} ms per step; device "
-              f"{metrics.get('cost/device', '?')}", "", "## Figures", ""]
+                              intro=f"lambda [-]: {one('gate/lambda')} (initial "
+                                    f"{one('gate/lambda_init')})")
+    lines += ["", "## Cost", "", "| parameters | one-step, batch 256 [ms] | one-step, batch 1 "
+              "[ms] | rollout per step [ms] | device |", "|---|---|---|---|---|",
+              f"| {one('cost/params', count=True)} | {one('cost/one_step_ms_b256')} | "
+              f"{one('cost/one_step_ms_b1')} | {one('cost/rollout_ms_per_step')} | "
+              f"{metrics.get('cost/device', '?')} |", "", "## Figures", ""]
     lines += [f"![{p.stem}](figures/{p.name})" for p in figure_paths]
     return "\n".join(lines) + "\n"
 

@@ -11,10 +11,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from ustar.eval.figures import plot_seed_intervals, plot_variant_comparison, save_figure
 from ustar.eval.stats import SeedSummary, clear_minimum
-from ustar.runs import RunRecord, variant_key
+from ustar.runs import CONFIG_FILE, RunRecord, variant_key
+from ustar.types import STATE_GROUPS, STATE_NAMES, UNITS
 
 FIG12_NAME = "fig12_variant_comparison.png"
 FIG14_NAME = "fig14_seed_intervals.png"
@@ -34,6 +36,66 @@ def metric_direction(metric: str) -> str | None:
     better; coverage (``picp*``) is best at its nominal level, not at an extreme.
     """
     return None if metric.rsplit("/", 1)[-1].startswith("picp") else "min"
+
+
+def metric_unit(metric: str) -> str:
+    """The unit of a metric key, read from its name (SPEC §4's keys spell their unit).
+
+    ``..._m`` / ``..._m_jsb``: m; ``cost/..._ms_...``: ms; ``..._mps``: m/s; ``..._radps``:
+    rad/s; ``..._rad``: rad; ``rmse_<state>``: the state's unit; ``deriv_rmse_<group>``: the
+    group's unit per second; coverage, calibration error, gate values and counts: "-"
+    (dimensionless); ``nll``: nat; every other error (``one_step_rmse``,
+    ``rollout_rmse@20s``, ``mpiw95``, ...) is in the normalised units of SPEC §4: "norm.".
+    """
+    name = metric.rsplit("/", 1)[-1]
+    if metric.startswith("cost/"):
+        return "ms" if "_ms" in name else "-"
+    if metric.startswith("gate/") or name.startswith((
+            "picp", "calibration", "diverged", "gate_", "residual_fraction", "rollout_episodes",
+            "maneuver_segments", "maneuver_samples")):
+        return "-"
+    for suffix, unit in (("_m", "m"), ("_m_jsb", "m"), ("_mps", "m/s"), ("_radps", "rad/s"),
+                         ("_rad", "rad"), ("_seconds", "s")):
+        if name.endswith(suffix):
+            return unit
+    state = next((x for x in STATE_NAMES if name.endswith(f"rmse_{x}")), None)
+    if state is not None:
+        return UNITS[state]
+    last = name.rsplit("_", 1)[-1]
+    if name.startswith("deriv_rmse_"):
+        group = next((g for g in STATE_GROUPS if g.startswith(f"{last}_")), None)
+        if group is not None:
+            unit = UNITS[STATE_NAMES[STATE_GROUPS[group][0]]]
+            return f"{unit[:-2]}/s²" if unit.endswith("/s") else f"{unit}/s"
+    return "nat" if name == "nll" else "norm."
+
+
+def variant_label(record: RunRecord) -> str:
+    """A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", read from the run's own
+    ``config.yaml`` (``model.net``: physics prior, encoder, gate, uncertainty head;
+    ``init_from``: fine-tuned from another run). Only the variant name if the config
+    says nothing about the network.
+    """
+    try:
+        cfg = yaml.safe_load((record.folder / CONFIG_FILE).read_text())
+        net = cfg["model"]["net"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return record.variant
+    if not isinstance(net, Mapping):
+        return record.variant
+    core = ["phys"] if net.get("physics") else []
+    encoder = net.get("encoder")
+    if isinstance(encoder, Mapping) and encoder.get("name"):
+        core.append(str(encoder["name"]).upper())
+    extras = [tag for key, tag in (("gate", "gate"), ("uncertainty", "σ")) if net.get(key)]
+    if not core:
+        return record.variant
+    lines = [record.variant, "physics only" if core == ["phys"] else "+".join(core)]
+    if extras:
+        lines.append("+" + "+".join(extras))
+    if cfg.get("init_from"):
+        lines.append("fine-tuned")
+    return "\n".join(lines)
 
 
 def _fmt(x: float, digits: int = 4) -> str:
@@ -65,11 +127,13 @@ def _rel(path: Path, base: Path) -> str:
 def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int], RunRecord],
               metrics: Sequence[str], seed: int, reference: str, hatched: Sequence[str],
               star_margin: float, dpi: int) -> Path | None:
-    """Fig. 12: the representative seed's error metrics (log scale) and runtime.
+    """Fig. 12: the representative seed's error metrics and runtime, linear bars from zero.
 
     As in the paper: the reference (E5) bars are outlined in black, the `hatched` variants
     are hatched, and a star marks a panel's minimum that is at least `star_margin` below
-    the second-lowest bar (a clear winner at that seed).
+    the second-lowest bar (a clear winner at that seed). Unlike the paper's log scale,
+    bar lengths compare (an outlier bar is cut, see `plot_variant_comparison`); each
+    variant's tick label says what it is (`variant_label`).
     """
     shown = [v for v in variants if (v, seed) in by_key]
     errors = [m for m in metrics if metric_direction(m) == "min" and not m.startswith("cost/")]
@@ -84,10 +148,12 @@ def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int
         runtime = None
     if not shown or (not panels and runtime is None):
         return None
+    units = {m: metric_unit(m) for m in panels}
     fig = plot_variant_comparison(path, shown, panels, runtime_ms=runtime,
-                                  title=f"Variant comparison, seed {seed}")
+                                  labels=[variant_label(by_key[(v, seed)]) for v in shown],
+                                  units=units, title=f"Variant comparison, seed {seed}")
     if runtime is not None and runtime_key is not None:
-        fig.axes[-1].set_title(f"{runtime_key} [ms]", fontsize=9, pad=12)
+        fig.axes[-1].set_title(runtime_key, fontsize=9)
     columns = [*panels.values(), *([runtime] if runtime is not None else [])]
     for ax, values in zip(fig.axes, columns):
         bars = ax.patches
@@ -119,6 +185,7 @@ def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[
     if not repeated or not panels:
         return None
     fig = plot_seed_intervals(path, repeated, panels,
+                              units={m: metric_unit(m) for m in panels},
                               title=f"Seed means with {confidence:.0%} t intervals")
     # as in the paper: the first panel on a local scale to resolve small one-step
     # differences, the others (errors of metres and long horizons) from zero
