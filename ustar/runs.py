@@ -107,9 +107,6 @@ def load_run(run_dir: PathLike) -> tuple[DictConfig, DynamicsModule, Path]:
     if not config.is_file():
         raise RunError(f"{run_dir}: no {CONFIG_FILE}; run= must be a folder written by "
                        "`python train.py` (outputs/runs/<name>/<time>/)")
-    if not is_run_folder(run_dir):
-        raise RunError(f"{run_dir}: no {LAST_CHECKPOINT.as_posix()} or "
-                       f"{BEST_CHECKPOINT.as_posix()}; train it first")
     ckpt = checkpoint_file(run_dir, "run")
     cfg = OmegaConf.load(config)
     assert isinstance(cfg, DictConfig)

@@ -58,12 +58,12 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
     trained = [r for r in found if runs.is_finished(r.folder)]
     match = [r for r in trained if r.seed == seed]
     if len(match) != 1:
-        found = sorted(r.seed for r in trained)
+        seeds = sorted(r.seed for r in trained)
         what = "no" if not match else f"{len(match)}"
         folders = "" if len(match) < 2 else f" ({', '.join(str(r.folder) for r in match)})"
         raise ConfigError(
             f"init_from={path}: {what} finished {required} run(s) with seed {seed} below "
-            f"the folder{folders} (finished {required} seeds there: {found or 'none'}); "
+            f"the folder{folders} (finished {required} seeds there: {seeds or 'none'}); "
             f"train `python train.py experiment={required} seed={seed}` into it, or pass "
             "one run folder or checkpoint")
     return checkpoint_file(match[0].folder, "init_from")

@@ -8,7 +8,8 @@ import hydra
 from omegaconf import DictConfig
 
 from ustar.data.episodes import DatasetError, read_manifest, regenerate_hint
-from ustar.data.verify import CONF_DIR, verify_dataset
+from ustar.data.generate import CONF_DIR
+from ustar.data.verify import verify_dataset
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="verify")

@@ -12,8 +12,6 @@ import pyarrow.parquet as pq
 
 from ustar.data.episodes import COLUMNS, check_dataset, read_manifest
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
-
 
 def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
     """Every problem of a dataset folder (empty list: the folder matches its manifest)."""

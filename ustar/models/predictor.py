@@ -30,7 +30,7 @@ from torch import Tensor, nn
 
 from ustar.data.normalization import Statistics
 from ustar.frames import apply_increment, heading_frame, ned_marginal_std
-from ustar.nn.encoders import encoder_target
+from ustar.nn.encoders import encoder_spec
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
 from ustar.types import DYNAMIC, DYNAMIC_DIM, INPUT_DIM, PSI_INDEX, STATE_DIM, Prediction
@@ -104,9 +104,7 @@ class NextStatePredictor(nn.Module):
         width = 0
         self.head: nn.Module | None = None
         if encoder is not None:
-            spec = {k: v for k, v in encoder.items() if k != "name"}
-            spec["_target_"] = encoder_target(encoder)
-            self.encoder = build(spec, in_features=INPUT_DIM)
+            self.encoder = build(encoder_spec(encoder), in_features=INPUT_DIM)
             width = int(self.encoder.out_features)  # type: ignore[arg-type]
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM

@@ -143,15 +143,17 @@ ENCODERS: dict[str, type[nn.Module]] = {
     "transformer": TransformerEncoder,
     "fno": FNOEncoder,
 }
-#: ``_target_`` path -> name, for the config check and for building.
-ENCODER_TARGETS: dict[str, str] = {f"{c.__module__}.{c.__qualname__}": n
-                                   for n, c in ENCODERS.items()}
+#: The ``_target_`` of each registered encoder (the config check accepts only these).
+ENCODER_TARGETS: tuple[str, ...] = tuple(f"{c.__module__}.{c.__qualname__}"
+                                         for c in ENCODERS.values())
 
 
-def encoder_target(spec: dict[str, object]) -> str:
-    """The ``_target_`` of an encoder spec; specs saved before encoders were built by
-    ``_target_`` name them by ``name`` (``{name: gru, hidden: 128}``), and still load."""
-    if "_target_" in spec:
-        return str(spec["_target_"])
-    by_name = {n: t for t, n in ENCODER_TARGETS.items()}
-    return by_name.get(str(spec.get("name")), str(spec.get("name")))
+def encoder_spec(spec: dict[str, object]) -> dict[str, object]:
+    """An encoder spec with its ``_target_``. Specs saved before encoders were built by
+    ``_target_`` name them instead (``{name: gru, hidden: 128}``), and still load."""
+    if "_target_" in spec or "name" not in spec:
+        return dict(spec)
+    out = {k: v for k, v in spec.items() if k != "name"}
+    cls = ENCODERS.get(str(spec["name"]))
+    out["_target_"] = f"{cls.__module__}.{cls.__qualname__}" if cls else str(spec["name"])
+    return out
