@@ -21,14 +21,16 @@ from pathlib import Path
 
 import numpy as np
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from ustar.data.px4.convert import convert_dataset
 from ustar.data.px4.fixtures import episode_topics, synthetic_episode, write_fixture
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.px4_fixture import FIXTURE  # noqa: E402  (the fixture logs' settings, as the tests')
+
 CONF = str(ROOT / "conf")
-FIXTURE_YAML = ROOT / "tests" / "px4_fixture.yaml"  # the fixture logs' settings
 FILLER = "sensor_combined_filler"
 FILLER_FIELDS = [("uint64_t", "timestamp"), ("float[16]", "data")]
 
@@ -37,8 +39,7 @@ def make_log(path: Path, minutes: float, filler_mb: float) -> float:
     """Write the benchmark log; returns its flight duration in seconds."""
     with initialize_config_dir(version_base="1.3", config_dir=CONF):
         cfg = compose("px4", overrides=["input=unset", "root=unset"])
-    fixture = OmegaConf.to_container(OmegaConf.load(FIXTURE_YAML), resolve=True)
-    assert isinstance(fixture, dict)
+    fixture = FIXTURE
     ep = synthetic_episode(fixture["synthetic"], minutes * 60.0, float(cfg.rate_hz))
     log = episode_topics(ep, fixture, cfg.mapping)
     if filler_mb > 0:

@@ -60,7 +60,8 @@ def test_increment_round_trip_and_a_turned_aircraft_sees_the_same_increment() ->
 
 
 def test_one_rotation_convention_everywhere() -> None:
-    euler = RNG.uniform(-1.2, 1.2, size=(20, 3))
+    euler = RNG.uniform(-1.2, 1.2, size=(50, 3))
+    euler[:, 2] = RNG.uniform(-3.1, 3.1, size=50)  # any heading (quaternion_to_euler wraps psi)
     to_body = frames.dcm_ned_to_body(*euler.T)
     # the physics prior's fused body-to-NED matrix is its transpose
     r = body_to_ned(*torch.from_numpy(euler).T).numpy()

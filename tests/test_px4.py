@@ -25,7 +25,6 @@ from ustar.data.px4.fixtures import (
     write_fixture,
 )
 from ustar.data.px4.ulog_writer import ULogWriteError, ULogWriter
-from ustar.frames import euler_to_quaternion, quaternion_to_euler
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 START = FIXTURE["start_us"]  # tests/px4_fixture.yaml
@@ -115,14 +114,6 @@ def test_writer_rejects_bad_formats(tmp_path: Path) -> None:
             w.subscribe("nope")
 
 
-def test_quaternion_euler_round_trip() -> None:
-    rng = np.random.default_rng(0)
-    euler = np.column_stack([rng.uniform(-1.2, 1.2, 50), rng.uniform(-1.2, 1.2, 50),
-                             rng.uniform(-3.1, 3.1, 50)])
-    np.testing.assert_allclose(quaternion_to_euler(euler_to_quaternion(euler)), euler, atol=1e-12)
-
-
-# -- round trip -----------------------------------------------------------------------------
 def assert_round_trip(manifest: dict, root: Path, ep: Episode, cfg: DictConfig) -> None:
     tol = FIXTURE["tolerance"]
     ds = load_dataset(root)

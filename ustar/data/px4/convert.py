@@ -132,9 +132,7 @@ def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -
     invalid, breaks = invalid_ticks(series, at, sig, mapping.servo_channels(),
                                     list(cfg.validity_flags), cfg.reset_counters,
                                     float(cfg.min_ground_speed_mps))
-    bad = np.zeros(grid.shape[0], dtype=bool)
-    for m in invalid.values():
-        bad |= m
+    bad = np.logical_or.reduce([np.zeros(grid.shape[0], dtype=bool), *invalid.values()])
     record["invalid_samples"] = {k: int(m.sum()) for k, m in invalid.items()}
     record["grid"] = {"start_us": int(grid[0]), "stop_us": int(grid[-1]),
                       "samples": int(grid.shape[0])}

@@ -46,7 +46,7 @@ def scan_structure(path: Path) -> dict[str, Any]:
                 n += 1
             pos += off
     return {"messages": n, "truncated": pos != size,
-            "truncated_bytes": int(max(0, pos - size)) if pos > size else int(size - pos)}
+            "truncated_bytes": int(abs(pos - size))}
 
 
 def read_ulog(path: Path, topic_names: Sequence[str]) -> Any:
