@@ -7,12 +7,14 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import matplotlib.image
 import numpy as np
 import pytest
 from scipy import stats
 
+from ustar.eval import summary
 from ustar.eval.aggregate import (
     CSV_COLUMNS,
     DEFAULT_METRICS,
@@ -290,20 +292,24 @@ def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
         aggregate(tmp_path, confidence=95)
 
 
-def test_figure12_marks_reference_hatched_variants_and_clear_minima(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import ustar.eval.summary as agg
+@pytest.fixture
+def drawn(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """The figures the aggregation saves, by file name (they are still written)."""
+    figures: dict[str, Any] = {}
+    real_save = summary.save_figure
 
-    drawn = {}
-    real_save = agg.save_figure
-
-    def keep(fig, path, **kw):  # records the figure, then saves it
-        drawn[Path(path).name] = fig
+    def keep(fig, path, **kw):
+        figures[Path(path).name] = fig
         return real_save(fig, path, **kw)
 
-    monkeypatch.setattr(agg, "save_figure", keep)
+    monkeypatch.setattr(summary, "save_figure", keep)
+    return figures
+
+
+def test_figure12_marks_reference_hatched_variants_and_clear_minima(
+        tmp_path: Path, drawn: dict[str, Any]) -> None:
     aggregate(make_multirun(tmp_path), hatched=("E3",), star_margin=0.03)
-    fig = drawn[agg.FIG12_NAME]
+    fig = drawn[summary.FIG12_NAME]
     # panels in order: one-step, rollout position, 20 s, runtime; bars in order E2, E3, E5
     stars = []
     for ax in fig.axes:
@@ -317,33 +323,24 @@ def test_figure12_marks_reference_hatched_variants_and_clear_minima(
     assert stars == [None, 2, 1, 2]
 
 
-def test_figure12_reads_at_a_glance(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import ustar.eval.summary as agg
-
-    drawn = {}
-    real_save = agg.save_figure
-
-    def keep(fig, path, **kw):  # records the figure, then saves it
-        drawn[Path(path).name] = fig
-        return real_save(fig, path, **kw)
-
-    monkeypatch.setattr(agg, "save_figure", keep)
+def test_figure12_reads_at_a_glance(tmp_path: Path, drawn: dict[str, Any]) -> None:
     root = make_multirun(tmp_path)
-    # E5's run config describes its network (train.py writes the resolved config)
-    net = ("model:\n  net:\n    physics: {mass_kg: 1.0}\n    encoder: {name: gru}\n"
+    # E5's run config describes its network as train.py writes it (the encoder by _target_)
+    net = ("model:\n  net:\n    physics: {mass_kg: 1.0}\n"
+           "    encoder: {_target_: ustar.nn.encoders.GRUEncoder, hidden: 128}\n"
            "    gate: {hidden: 64}\n    uncertainty: {hidden: 128}\n")
     for s in SEEDS:
         (root / "2024-01-01_00-00-00" / f"experiment=E5,seed={s}" / "config.yaml") \
             .write_text(f"name: E5\nseed: {s}\ninit_from: null\n{net}")
     aggregate(root)
-    fig = drawn[agg.FIG12_NAME]
+    fig = drawn[summary.FIG12_NAME]
     for ax in fig.axes:
         ticks = [t.get_text() for t in ax.get_xticklabels()]
         # E2 and E3's configs say nothing about their network: the name alone
         assert ticks == ["E2", "E3", "E5\nphys+GRU\n+gate+σ"]
         assert ax.get_yscale() == "linear" and ax.get_ylim()[0] == 0.0  # lengths compare
     assert [ax.get_ylabel() for ax in fig.axes] == ["[norm.]", "[m]", "[norm.]", "[ms]"]
-    fig14 = drawn[agg.FIG14_NAME]
+    fig14 = drawn[summary.FIG14_NAME]
     assert [ax.get_ylabel() for ax in fig14.axes] == ["mean [norm.]", "mean [m]", "mean [norm.]"]
 
 

@@ -125,7 +125,8 @@ def test_grid_has_no_empty_cell(n: int, shape: tuple[int, int]):
 def test_time_series_share_a_labelled_time_axis(tmp_path: Path, case: str):
     fig = _cases()[case](tmp_path / "f.png")
     geometry = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
-    assert geometry[0] * geometry[1] == len(fig.axes)  # a full grid: 5 states are 5x1
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert geometry[0] * geometry[1] == len(shown)  # a full grid, no hidden spare cell
     bottom = [ax for ax in fig.axes if ax.get_subplotspec().is_last_row()]
     assert bottom and all(ax.get_xlabel() == "t [s]" for ax in bottom)
 

@@ -54,3 +54,14 @@ STATE_GROUPS: dict[str, tuple[int, ...]] = {
     "attitude_rad": tuple(range(STATE_DIM))[ATTITUDE],
     "position_m": tuple(range(STATE_DIM))[POSITION_SLICE],
 }
+
+
+def group_unit(group: str) -> str:
+    """The unit of a `STATE_GROUPS` group (that of its states), "" for an unknown group."""
+    members = STATE_GROUPS.get(group)
+    return UNITS[STATE_NAMES[members[0]]] if members else ""
+
+
+def rate_unit(unit: str) -> str:
+    """The unit of the time derivative of a quantity in `unit`: m/s -> m/s², rad -> rad/s."""
+    return f"{unit[:-2]}/s²" if unit.endswith("/s") else f"{unit}/s"

@@ -129,6 +129,8 @@ class RunRecord:
         non_numeric: keys of ``eval/metrics.json`` whose value is not a number.
         code: the commit the evaluation ran at (``code/git_commit``, "+dirty" when the
             checkout had uncommitted changes), or "unrecorded".
+        net: the config's ``model.net`` (the network's blocks), empty if it has none.
+        init_from: the config's ``init_from`` (the run it was fine-tuned from), or None.
     """
 
     variant: str
@@ -138,6 +140,8 @@ class RunRecord:
     skipped: str | None = None
     non_numeric: tuple[str, ...] = ()
     code: str = "unrecorded"
+    net: Mapping[str, Any] = field(default_factory=dict)
+    init_from: str | None = None
 
     @property
     def evaluated(self) -> bool:
@@ -145,29 +149,33 @@ class RunRecord:
         return self.skipped is None
 
 
-
 def variant_key(name: str) -> tuple[Any, ...]:
     # natural order: E2 < E10
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))
 
 
-def _read_config(path: Path) -> tuple[str, int]:
+def _read_config(path: Path) -> tuple[str, int, dict[str, Any]]:
+    """A run config's variant name, seed, and the ``model.net``/``init_from`` it records."""
     try:
         cfg = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as err:
         raise RunError(f"cannot read run config {path}: {err}") from err
     if not isinstance(cfg, Mapping):
         raise RunError(f"run config {path} is not a mapping (got {type(cfg).__name__}); "
-                             "expected the resolved training config with `name` and `seed`")
+                       "expected the resolved training config with `name` and `seed`")
     name, seed = cfg.get("name"), cfg.get("seed")
     if not isinstance(name, str) or not name:
         raise RunError(f"run config {path}: key `name` (the variant, e.g. E5) must be a "
-                             f"non-empty string, got {name!r}; write the resolved training "
-                             "config (train.py does) or remove the folder")
+                       f"non-empty string, got {name!r}; write the resolved training "
+                       "config (train.py does) or remove the folder")
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise RunError(f"run config {path}: key `seed` must be an integer, got "
-                             f"{seed!r}; write the resolved training config (train.py does)")
-    return name, seed
+                       f"{seed!r}; write the resolved training config (train.py does)")
+    model = cfg.get("model")
+    net = model.get("net") if isinstance(model, Mapping) else None
+    init_from = cfg.get("init_from")
+    return name, seed, {"net": dict(net) if isinstance(net, Mapping) else {},
+                        "init_from": None if init_from is None else str(init_from)}
 
 
 def _code_label(raw: Mapping[str, Any]) -> str:
@@ -183,10 +191,10 @@ def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...], str]:
         raw = json.loads(path.read_text())  # json accepts NaN/Infinity literals too
     except (OSError, json.JSONDecodeError) as err:
         raise RunError(f"cannot read evaluation metrics {path}: {err}; rerun "
-                             "`python eval.py` on that run") from err
+                       "`python eval.py` on that run") from err
     if not isinstance(raw, Mapping):
         raise RunError(f"evaluation metrics {path} must be a flat JSON object of "
-                             f"numbers, got {type(raw).__name__}")
+                       f"numbers, got {type(raw).__name__}")
     metrics: dict[str, float] = {}
     other = []
     for key, value in raw.items():
@@ -226,13 +234,14 @@ def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
             continue
         dirs[:] = []  # a run folder's subfolders are its own outputs, not further runs
         folder = Path(here)
-        variant, seed = _read_config(folder / CONFIG_FILE)
+        variant, seed, recorded = _read_config(folder / CONFIG_FILE)
         metrics_path = folder / EVAL_METRICS
         if metrics_path.is_file():
             metrics, other, code = _read_metrics(metrics_path)
-            records.append(RunRecord(variant, seed, folder, metrics, None, other, code))
+            records.append(RunRecord(variant, seed, folder, metrics, None, other, code,
+                                     **recorded))
         else:
-            records.append(RunRecord(variant, seed, folder,
+            records.append(RunRecord(variant, seed, folder, **recorded,
                                      skipped=f"no {EVAL_METRICS.as_posix()} (not evaluated)"))
     records.sort(key=lambda r: (variant_key(r.variant), r.seed, str(r.folder)))
     if not unique:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ustar.types import STATE_GROUPS, STATE_NAMES, UNITS
+from ustar.channels import DYNAMIC, STATE_GROUPS, STATE_NAMES, UNITS, group_unit, rate_unit
 
 __all__ = [
     "plot_derivatives",
@@ -85,11 +85,6 @@ def _grid(n: int, max_cols: int = 3) -> tuple[int, int]:
 def _label(name: str) -> str:
     unit = UNITS.get(name)
     return f"{name} [{unit}]" if unit else name
-
-
-def _rate_unit(unit: str) -> str:
-    """Unit of a time derivative: m/s -> m/s², rad -> rad/s."""
-    return f"{unit[:-2]}/s²" if unit.endswith("/s") else f"{unit}/s"
 
 
 def _series_axes(n: int, title: str) -> tuple[Figure, np.ndarray]:
@@ -168,9 +163,8 @@ def plot_grouped_rmse(path: PathLike, rmse: Mapping[str, Mapping[str, float]],
                 bar.set_hatch("//")
                 bar.set_alpha(0.6)
         ax.set_xticks(range(len(subsets)), ticks, rotation=30, ha="right", fontsize=8)
-        members = STATE_GROUPS.get(group)
-        unit = UNITS.get(STATE_NAMES[members[0]], "") if members else ""
-        ax.set_title(group.split("_")[0] if members else group, fontsize=9)
+        unit = group_unit(group)
+        ax.set_title(group.split("_")[0] if group in STATE_GROUPS else group, fontsize=9)
         ax.set_ylabel(f"RMSE [{unit}]" if unit else "RMSE", fontsize=8)
         ax.ticklabel_format(axis="y", style="sci", scilimits=(-2, 3))
         ax.grid(True, axis="y", alpha=0.3)
@@ -191,7 +185,7 @@ def plot_derivatives(path: PathLike, t: np.ndarray, truth: np.ndarray, pred: np.
         ax.plot(t, a[:, i], color=TRUTH, lw=1.0, label="clean")
         ax.plot(t, b[:, i], "--", color=ROLLOUT, lw=1.0, label="predicted (one-step)")
         unit = UNITS.get(name)
-        ax.set_ylabel(f"d{name}/dt [{_rate_unit(unit)}]" if unit else f"d{name}/dt", fontsize=8)
+        ax.set_ylabel(f"d{name}/dt [{rate_unit(unit)}]" if unit else f"d{name}/dt", fontsize=8)
     _legend(fig, axes)
     save_figure(fig, path)
     return fig
@@ -401,7 +395,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
     ticks = list(labels) if labels is not None else list(variants)
     if len(ticks) != len(variants):
         raise ValueError(f"{len(ticks)} labels for {len(variants)} variants")
-    rows, cols = _grid(len(panels), max_cols=2 if len(panels) == 4 else 3)
+    rows, cols = _grid(len(panels))
     width = max(4.5, 0.85 * len(variants))  # room for a two-line label under each bar
     fig = Figure(figsize=(width * cols, 3.6 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
@@ -440,7 +434,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
 
 
 def plot_gate_heatmap(path: PathLike, t: np.ndarray, gate: np.ndarray,
-                      names: Sequence[str] = STATE_NAMES[:6], title: str = "") -> Figure:
+                      names: Sequence[str] = STATE_NAMES[DYNAMIC], title: str = "") -> Figure:
     """Fig. 13: gate values over time as a heat map (rows = gated states, colour in [0, 1]).
 
     Shapes: t (T,), gate (T, G) with G = len(names).

@@ -10,12 +10,12 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from ustar.channels import DYNAMIC, POSITION_SLICE, STATE_GROUPS, STATE_NAMES
 from ustar.eval import figures
 from ustar.eval.evaluate import SubsetResult
 from ustar.metrics.functional import gaussian_z
 from ustar.models.predictor import NextStatePredictor
 from ustar.runs import TENSORBOARD_DIR
-from ustar.types import POSITION_SLICE, STATE_GROUPS, STATE_NAMES
 
 
 def _pick(results: SubsetResult, episode_id: int | None) -> Any:
@@ -208,7 +208,7 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
         ("fast-state RMSE SD [norm.]", "fast_state_rmse_sd", False)])
     if "gate/lambda" in metrics:
         lines += subset_table("Gate", [(f"g_{n} mean [-]", f"gate_mean_{n}", False)
-                                       for n in STATE_NAMES[:6]],
+                                       for n in STATE_NAMES[DYNAMIC]],
                               intro=f"lambda [-]: {one('gate/lambda')} (initial "
                                     f"{one('gate/lambda_init')})")
     lines += ["", "## Cost", "", "| parameters | one-step, batch 256 [ms] | one-step, batch 1 "

@@ -11,12 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from ustar.channels import STATE_GROUPS, STATE_NAMES, UNITS, group_unit, rate_unit
 from ustar.eval.figures import plot_seed_intervals, plot_variant_comparison, save_figure
 from ustar.eval.stats import SeedSummary, clear_minimum
-from ustar.runs import CONFIG_FILE, RunRecord, variant_key
-from ustar.types import STATE_GROUPS, STATE_NAMES, UNITS
+from ustar.runs import RunRecord, variant_key
 
 FIG12_NAME = "fig12_variant_comparison.png"
 FIG14_NAME = "fig14_seed_intervals.png"
@@ -61,39 +60,35 @@ def metric_unit(metric: str) -> str:
     state = next((x for x in STATE_NAMES if name.endswith(f"rmse_{x}")), None)
     if state is not None:
         return UNITS[state]
-    last = name.rsplit("_", 1)[-1]
     if name.startswith("deriv_rmse_"):
+        last = name.rsplit("_", 1)[-1]
         group = next((g for g in STATE_GROUPS if g.startswith(f"{last}_")), None)
         if group is not None:
-            unit = UNITS[STATE_NAMES[STATE_GROUPS[group][0]]]
-            return f"{unit[:-2]}/s²" if unit.endswith("/s") else f"{unit}/s"
+            return rate_unit(group_unit(group))
     return "nat" if name == "nll" else "norm."
 
 
 def variant_label(record: RunRecord) -> str:
-    """A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", read from the run's own
-    ``config.yaml`` (``model.net``: physics prior, encoder, gate, uncertainty head;
+    """A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", from the run's config as
+    `find_runs` read it (``model.net``: physics prior, encoder, gate, uncertainty head;
     ``init_from``: fine-tuned from another run). Only the variant name if the config
     says nothing about the network.
     """
-    try:
-        cfg = yaml.safe_load((record.folder / CONFIG_FILE).read_text())
-        net = cfg["model"]["net"]
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
-        return record.variant
-    if not isinstance(net, Mapping):
-        return record.variant
+    net = record.net
     core = ["phys"] if net.get("physics") else []
     encoder = net.get("encoder")
-    if isinstance(encoder, Mapping) and encoder.get("name"):
-        core.append(str(encoder["name"]).upper())
+    if isinstance(encoder, Mapping):
+        # "ustar.nn.encoders.GRUEncoder" -> "GRU"; specs saved before _target_: name "gru"
+        target = str(encoder.get("_target_", "")).rsplit(".", 1)[-1].removesuffix("Encoder")
+        if target or encoder.get("name"):
+            core.append((target or str(encoder["name"])).upper())
     extras = [tag for key, tag in (("gate", "gate"), ("uncertainty", "σ")) if net.get(key)]
     if not core:
         return record.variant
     lines = [record.variant, "physics only" if core == ["phys"] else "+".join(core)]
     if extras:
         lines.append("+" + "+".join(extras))
-    if cfg.get("init_from"):
+    if record.init_from:
         lines.append("fine-tuned")
     return "\n".join(lines)
 
@@ -142,7 +137,8 @@ def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int
     def column(m: str) -> np.ndarray:
         return np.array([by_key[(v, seed)].metrics.get(m, NAN) for v in shown])
 
-    panels = {m: column(m) for m in errors if np.isfinite(column(m)).any()}
+    columns = {m: column(m) for m in errors}
+    panels = {m: c for m, c in columns.items() if np.isfinite(c).any()}
     runtime = column(runtime_key) if runtime_key is not None else None
     if runtime is not None and not np.isfinite(runtime).any():
         runtime = None
