@@ -39,7 +39,7 @@ def _cases():
         "states_five": lambda p: F.plot_states(p, T, TRUTH[:, FIVE], PRED[:, FIVE],
                                                names=FIVE_NAMES),
         "trajectory": lambda p: F.plot_trajectory(
-            p, T, TRUTH[:, 9:12] * 100, PRED[:, 9:12] * 100, TRUTH[:, 9:12] * 100 + 1),
+            p, T, TRUTH[:, 9:12] * 100, PRED[:, 9:12] * 100),
         "horizons": lambda p: F.plot_horizon_error(
             p, np.array([0.5, 1, 2, 5, 10, 20]),
             {s: np.geomspace(0.01, 1, 6) * (i + 1) for i, s in enumerate(subsets)},

@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 PathLike = str | os.PathLike[str]
-TRUTH, ONE_STEP, ROLLOUT, REF = "black", "tab:blue", "tab:red", "tab:green"
+TRUTH, ONE_STEP, ROLLOUT = "black", "tab:blue", "tab:red"
 
 
 def save_figure(fig: Figure, path: PathLike, dpi: int = 120) -> Path:
@@ -231,31 +231,29 @@ def plot_maneuver_segment(path: PathLike, t: np.ndarray, truth: np.ndarray,
 
 
 def plot_trajectory(path: PathLike, t: np.ndarray, truth_ned: np.ndarray,
-                    rollout_ned: np.ndarray, reference_ned: np.ndarray | None = None,
-                    title: str = "") -> Figure:
+                    rollout_ned: np.ndarray, title: str = "") -> Figure:
     """Fig. 8: the trajectory as a top view (east, north; equal scales) and the altitude
     (= -down) over time, truth vs rollout.
 
     Two panels, not one 3-D plot: an episode climbs or sinks tens of metres while it
     flies kilometres, so a 3-D box flattens the altitude to nothing.
 
-    Shapes: t (T,); (T, 3) NED positions in metres; `reference_ned` e.g. JSBSim's own.
+    Shapes: t (T,); (T, 3) NED positions in metres.
     """
     t = _arr(t, "t", 1)
-    lines = [("truth", truth_ned, TRUTH, "-"), ("rollout", rollout_ned, ROLLOUT, "--"),
-             ("JSBSim reference", reference_ned, REF, ":")]
+    lines = [("truth", truth_ned, TRUTH, "-"), ("rollout", rollout_ned, ROLLOUT, "--")]
     fig = Figure(figsize=(11.0, 4.6), layout="constrained")
     top, alt = fig.subplots(1, 2, width_ratios=(1.0, 1.3))
+    first = None
     for label, x, color, style in lines:
-        if x is None:
-            continue
         a = _arr(x, label, 2)
         if a.shape != (t.size, 3):
             raise ValueError(f"{label} positions must have shape (T={t.size}, 3), "
                              f"got {a.shape}")
         top.plot(a[:, 1], a[:, 0], style, color=color, lw=1.2, label=label)
         alt.plot(t, -a[:, 2], style, color=color, lw=1.2, label=label)
-    first = _arr(truth_ned, "truth", 2)[0]
+        first = a[0] if first is None else first
+    assert first is not None
     top.plot(first[1], first[0], "o", color=TRUTH, ms=5, label="start")
     top.set_aspect("equal", adjustable="datalim")
     top.set_xlabel("east [m]")
@@ -459,7 +457,7 @@ def plot_gate_heatmap(path: PathLike, t: np.ndarray, gate: np.ndarray,
 def plot_seed_intervals(path: PathLike, variants: Sequence[str],
                         panels: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
                         units: Mapping[str, str] | None = None,
-                        title: str = "Five-seed means with 95 % t intervals") -> Figure:
+                        title: str = "Seed means with t intervals") -> Figure:
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
 
     Args:

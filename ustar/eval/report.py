@@ -144,11 +144,11 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
         v = metrics.get(key)
         return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
+    def count_cell(v: float | None) -> str:
+        return "–" if v is None or not math.isfinite(v) else f"{v:.0f}"
+
     def one(key: str, count: bool = False) -> str:
-        v = value(key)
-        if count:
-            return "–" if v is None or not math.isfinite(v) else f"{v:.0f}"
-        return format_column([v], digits)[0]
+        return count_cell(value(key)) if count else format_column([value(key)], digits)[0]
 
     label = {s: s + (" (stored-noise diagnostic control)" if s in diagnostic else "")
              for s in subsets}
@@ -159,8 +159,7 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
         cells = []
         for _, key, count in columns:
             vals = [value(f"{s}/{key}") for s in subsets]
-            cells.append(["–" if v is None or not math.isfinite(v) else f"{v:.0f}"
-                          for v in vals] if count else format_column(vals, digits))
+            cells.append([count_cell(v) for v in vals] if count else format_column(vals, digits))
         rows = [f"| {label[s]} | " + " | ".join(c[i] for c in cells) + " |"
                 for i, s in enumerate(subsets)]
         return ["", f"## {title}", "", *([intro, ""] if intro else []),
