@@ -28,6 +28,8 @@ figures:
   ood_wind_episode: 58              # the paper's representative wind-OOD episode
   states_shown: [u, w, q, theta, pos_d]
   dpi: 120
+report:
+  digits: 4                         # report.md: significant digits of every real-valued column
 cost:
   repeats: 20
   warmup: 3
@@ -41,4 +43,5 @@ aggregate:                          # python eval.py aggregate=DIR (SPEC §4 "Se
   representative_seed: 42           # Table 9 and Figure 12
   hatched: [E6, E7, E8]             # Figure 12: operator variants hatched
   star_margin: 0.03                 # Figure 12: star a minimum >= 3 % below the runner-up
+  outlier_ratio: 3.0                # Figure 12: cut a bar above 3x its panel's median (value printed)
   dpi: 120

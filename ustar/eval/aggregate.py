@@ -76,7 +76,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
               metrics: Sequence[str] = DEFAULT_METRICS, reference: str = "E5",
               confidence: float = 0.95, representative_seed: int = 42,
               hatched: Sequence[str] = ("E6", "E7", "E8"), star_margin: float = 0.03,
-              dpi: int = 120) -> dict[str, Any]:
+              outlier_ratio: float = 3.0, dpi: int = 120) -> dict[str, Any]:
     """Aggregate the evaluated runs below `root` over seeds and write the summary files.
 
     Args:
@@ -91,6 +91,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
         hatched: variants drawn hatched in Figure 12 (the paper: the operator variants).
         star_margin: Figure 12 stars a panel's minimum when it lies at least this fraction
             below the second-lowest bar (the paper: 0.03).
+        outlier_ratio: Figure 12 cuts a bar above this multiple of its panel's median
+            (its value printed), so one outlier does not flatten the others.
         dpi: PNG resolution.
 
     Returns:
@@ -188,7 +190,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
 
     by_key = {(r.variant, r.seed): r for r in runs}
     files["fig12"] = figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed,
-                              reference, hatched, star_margin, dpi)
+                              reference, hatched, star_margin, outlier_ratio, dpi)
     files["fig14"] = figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi)
 
     result: dict[str, Any] = {

@@ -79,5 +79,6 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         paths = write_figures(results, net, settings, out / "figures")
         log_figures_to_tensorboard(run_dir, paths)
     atomic_write_text(out / "report.md", report_markdown(
-        run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths))
+        run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths,
+        digits=int(settings["report"]["digits"])))
     return metrics

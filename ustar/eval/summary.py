@@ -121,7 +121,7 @@ def _rel(path: Path, base: Path) -> str:
 
 def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int], RunRecord],
               metrics: Sequence[str], seed: int, reference: str, hatched: Sequence[str],
-              star_margin: float, dpi: int) -> Path | None:
+              star_margin: float, outlier_ratio: float, dpi: int) -> Path | None:
     """Fig. 12: the representative seed's error metrics and runtime, linear bars from zero.
 
     As in the paper: the reference (E5) bars are outlined in black, the `hatched` variants
@@ -147,7 +147,8 @@ def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int
     units = {m: metric_unit(m) for m in panels}
     fig = plot_variant_comparison(path, shown, panels, runtime_ms=runtime,
                                   labels=[variant_label(by_key[(v, seed)]) for v in shown],
-                                  units=units, title=f"Variant comparison, seed {seed}")
+                                  units=units, outlier_ratio=outlier_ratio,
+                                  title=f"Variant comparison, seed {seed}")
     if runtime is not None and runtime_key is not None:
         fig.axes[-1].set_title(runtime_key, fontsize=9)
     columns = [*panels.values(), *([runtime] if runtime is not None else [])]
