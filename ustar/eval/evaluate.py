@@ -91,16 +91,17 @@ def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], h
     and gated models' ``gate``, ``physics``, ``residual``, ``physics_raw`` (N, 6).
     """
     data = WindowDataset(episodes, history, 1)
+    device = net.norm.state_mean.device  # the windows go where the weights are
     out: dict[str, list[Tensor]] = {}
     for start in range(0, len(data), batch_size):
         batch = data.__getitems__(list(range(start, min(start + batch_size, len(data)))))
-        pred = net(batch.states, batch.controls, batch.wind)
+        pred = net(batch.states.to(device), batch.controls.to(device), batch.wind.to(device))
         parts = {"mean": pred.mean, "target": batch.future[:, 0], "x": batch.states[:, -1],
                  "wind": batch.wind[:, -1], **pred.extras}
         if pred.std is not None:
             parts["std"] = pred.std
         for k, v in parts.items():
-            out.setdefault(k, []).append(v.double())
+            out.setdefault(k, []).append(v.double().cpu())
     return {k: torch.cat(v).numpy() for k, v in out.items()}
 
 

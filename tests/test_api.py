@@ -1,0 +1,134 @@
+"""The Python API (ustar.api, docs/api.md) on a tiny trained E5 run."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+import ustar
+from tests.conftest import _composer
+from ustar.api import InputError, Model
+from ustar.channels import STATE_NAMES
+from ustar.cli.train import run
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("api") / "run"
+    run(_composer(tiny_root, out.parent)("experiment=E5", f"paths.output_dir={out}"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def model(trained: Path) -> Model:
+    return ustar.load_run(trained)
+
+
+@pytest.fixture(scope="module")
+def episode(tiny_root: Path) -> pd.DataFrame:
+    return ustar.load_dataset(tiny_root, ["test"])["test"][0]
+
+
+def _windows(ep: pd.DataFrame, end: int, h: int) -> tuple[torch.Tensor, ...]:
+    """The model's input window of the `h` samples ending at row `end - 1`."""
+    rows = ep.iloc[end - h:end]
+    pick = lambda names: torch.tensor(rows[list(names)].to_numpy()[None]).float()  # noqa: E731
+    from ustar.channels import CONTROL_NAMES, WIND_NAMES
+
+    return pick(STATE_NAMES), pick(CONTROL_NAMES), pick(WIND_NAMES)
+
+
+def test_load_dataset_frames(episode: pd.DataFrame, tiny_root: Path) -> None:
+    assert {"t", *STATE_NAMES, "wind_n", "obs_available"} <= set(episode.columns)
+    assert episode.attrs["subset"] == "test" and isinstance(episode.attrs["id"], int)
+    ids = [f.attrs["id"] for f in ustar.load_dataset(tiny_root, ["test"])["test"]]
+    assert ids == sorted(ids)
+
+
+def test_predict_row_t_is_the_step_from_the_window_ending_at_t_minus_1(
+        model: Model, episode: pd.DataFrame) -> None:
+    pred = model.predict(episode)
+    h = model.history
+    assert list(pred.index) == list(episode.index)
+    assert pred.iloc[:h].isna().all().all() and pred.iloc[h:].notna().all().all()
+    assert model.probabilistic and {"u_mean", "u_std", "pos_d_std"} <= set(pred.columns)
+    for t in (h, h + 17, len(episode) - 1):
+        step = model.step(*_windows(episode, t, h))
+        np.testing.assert_allclose(pred.filter(like="_mean").iloc[t], step.mean[0].numpy(),
+                                   rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(pred.filter(like="_std").iloc[t], step.std[0].numpy(),
+                                   rtol=1e-6, atol=1e-6)
+
+
+def test_simulate_feeds_back_its_own_states(model: Model, episode: pd.DataFrame) -> None:
+    h, start, steps = model.history, 60, 5
+    traj = model.simulate(episode, start=start, steps=steps)
+    assert list(traj.index) == list(episode.index[start + 1:start + steps + 1])
+    # the same recursion by hand with the one-step map: predicted states replace the record
+    frame = episode.copy()
+    for j in range(steps):
+        step = model.step(*_windows(frame, start + 1 + j, h))
+        frame.loc[frame.index[start + 1 + j], list(STATE_NAMES)] = step.mean[0].double().numpy()
+        np.testing.assert_allclose(traj.iloc[j].to_numpy(), step.mean[0].numpy(),
+                                   rtol=1e-6, atol=1e-6)
+
+
+def test_dict_input_and_future_states_unread(model: Model, episode: pd.DataFrame) -> None:
+    start, steps = 60, 10
+    planned = episode.copy()
+    planned.loc[planned.index[start + 1:], list(STATE_NAMES)] = np.nan  # unknown future
+    arrays = {c: planned[c].to_numpy() for c in planned.columns}
+    a = model.simulate(planned, start=start, steps=steps)
+    b = model.simulate(arrays, start=start, steps=steps)
+    pd.testing.assert_frame_equal(a, b.set_index(a.index))
+    pd.testing.assert_frame_equal(a, model.simulate(episode, start=start, steps=steps))
+
+
+@pytest.mark.parametrize(("change", "call", "fragment"), [
+    (lambda e: e.drop(columns=["rudder"]), "predict", "no column(s) ['rudder']"),
+    (lambda e: e.assign(wind_e=e["wind_e"].where(e.index != 70)), "simulate",
+     "column 'wind_e' is not finite at row 70"),
+    (lambda e: e.assign(q=e["q"].where(e.index != 30)), "predict",
+     "column 'q' is not finite at row 30"),
+    (lambda e: e.iloc[:40], "predict", "needs at least H + 1 = 51"),
+    (lambda e: e, "simulate_early", "use start >= 49"),
+    (lambda e: e, "simulate_long", "use 1 <= steps"),
+    (lambda e: e.assign(u=e["u"].astype(str) + "x"), "predict", "column 'u' is not numeric"),
+])
+def test_bad_episodes_name_the_problem(model: Model, episode: pd.DataFrame, change, call,
+                                       fragment: str) -> None:
+    ep = change(episode)
+    with pytest.raises(InputError) as err:
+        if call == "predict":
+            model.predict(ep)
+        elif call == "simulate":
+            model.simulate(ep, start=60, steps=20)
+        elif call == "simulate_early":
+            model.simulate(ep, start=10, steps=5)
+        else:
+            model.simulate(ep, start=60, steps=len(ep))
+    assert fragment in str(err.value)
+    assert isinstance(err.value, ValueError)
+
+
+def test_docs_example_runs(trained: Path, tiny_root: Path, capsys) -> None:
+    code = re.search(r"```python\n(.*?)```", DOCS.read_text(), re.S).group(1)
+    code = code.replace("RUN_DIR", str(trained)).replace("DATA_ROOT", str(tiny_root))
+    exec(compile(code, str(DOCS), "exec"), {})
+    assert "north position error after 2 s" in capsys.readouterr().out
+
+
+def test_import_ustar_stays_light() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, ustar, ustar.frames; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
