@@ -55,6 +55,13 @@ STATE_GROUPS: dict[str, tuple[int, ...]] = {
     "position_m": tuple(range(STATE_DIM))[POSITION_SLICE],
 }
 
+#: Groups of the uncertainty metrics (``<subset>/picp95/<group>``): the four physical groups
+#: and the dynamic states d, the headline (the kinematic states are reconstructed from d).
+UNCERTAINTY_GROUPS: dict[str, slice] = {
+    "velocity": VELOCITY, "rates": RATES, "attitude": ATTITUDE, "position": POSITION_SLICE,
+    "dynamic": DYNAMIC,
+}
+
 
 def group_unit(group: str) -> str:
     """The unit of a `STATE_GROUPS` group (that of its states), "" for an unknown group."""

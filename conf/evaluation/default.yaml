@@ -20,6 +20,10 @@ uncertainty:
   picp_coverages: [0.90, 0.95]
   mpiw_coverage: 0.95
   calibration_levels: {start: 0.05, stop: 0.95, step: 0.05}
+calibration:                        # post-hoc one-step calibration, fitted on val only (docs/uncertainty.md)
+  method: scale                     # scale: per-state sigma scale | conformal: per-state quantiles of |e|/sigma | none
+  refit: false                      # true: refit and overwrite RUN_DIR/calibration.json
+  min_factor: 1.0e-6                # floor of a fitted scale/quantile [sigma]: exact val predictions keep a positive interval
 gate:
   wind_split: median                # high- vs low-wind samples split at the median |wind|
 figures:
