@@ -70,6 +70,12 @@ class Normalizer(nn.Module):
                           self.delta_mean, self.delta_std)
 
 
+def _mirror_gate_flag(module: nn.Module, incompatible_keys: Any) -> None:
+    """After ``load_state_dict``: the forward's plain bool follows the loaded buffer."""
+    assert isinstance(module, NextStatePredictor)
+    module._gate_fixed = bool(module.gate_fixed_flag)
+
+
 class NextStatePredictor(nn.Module):
     """Predicts x_{k+1} from the history at k; see the module docstring for the variants.
 
@@ -124,17 +130,22 @@ class NextStatePredictor(nn.Module):
                                  "model.net.uncertainty needs model.net.encoder")
             self.variance = GaussianHead(width, STATE_DIM, **uncertainty)
         # Stage switch (SPEC §3.1, set by StageSchedule): stage 1 holds gate and lambda at 1.
-        # A buffer, so a checkpoint saved in that stage predicts the same after loading.
+        # A buffer, so a checkpoint saved in that stage predicts the same after loading; the
+        # forward reads its mirror, a plain bool, so it never syncs with the device and its
+        # branch is fixed when the model is traced or exported.
         self.register_buffer("gate_fixed_flag", torch.tensor(False))
+        self._gate_fixed = False
+        self.register_load_state_dict_post_hook(_mirror_gate_flag)
 
     @property
     def gate_fixed(self) -> bool:
         """Whether the gate and lambda are held at 1 (E5 stage 1)."""
-        return bool(self.gate_fixed_flag)
+        return self._gate_fixed
 
     @gate_fixed.setter
     def gate_fixed(self, value: bool) -> None:
-        self.gate_fixed_flag.fill_(bool(value))
+        self._gate_fixed = bool(value)
+        self.gate_fixed_flag.fill_(self._gate_fixed)
 
     @property
     def probabilistic(self) -> bool:
