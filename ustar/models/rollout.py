@@ -5,6 +5,12 @@ the history lives in one preallocated buffer and each step's window is a view of
 by one sample: nothing is copied. With autograd (rollout training) the window is rebuilt by
 concatenation, because writing predictions into a buffer that earlier steps read would break
 back-propagation through the rollout.
+
+Trajectory sampling (`sample_rollout`, PETS-style propagation) is the same loop with a
+generator: each of N particles per start draws its next state from the Gaussian head,
+``x + std * eps``, and feeds that draw back, so the particles spread as the errors of the
+model's own predictive distribution compound. The particles are rows of one batch
+(B * N), advanced together in one forward per step; there is no loop over particles.
 """
 
 from __future__ import annotations
@@ -14,13 +20,19 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
+from ustar.errors import UserError
 from ustar.types import Prediction
 
 Predictor = Callable[[Tensor, Tensor, Tensor], Prediction]
 
 
+class NoVarianceHeadError(UserError):
+    """Trajectory sampling asked of a model that predicts no std."""
+
+
 def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, steps: int,
-            keep: tuple[str, ...] = ()) -> dict[str, Tensor]:
+            keep: tuple[str, ...] = (), generator: torch.Generator | None = None
+            ) -> dict[str, Tensor]:
     """Roll a one-step predictor forward `steps` times from a clean history.
 
     Args:
@@ -29,10 +41,17 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
         controls, wind: the record from the first history sample on, (B, >= H+steps-1, .).
         steps: number of predicted samples.
         keep: names of extras to stack (e.g. ``("gate",)``); ``std`` is kept when present.
+        generator: None feeds the mean back (the deterministic rollout). Given, each row
+            feeds back a draw ``mean + std * eps`` (eps standard normal from `generator`);
+            the net must predict a std.
 
     Returns:
-        ``mean`` (B, steps, 12), ``std`` (B, steps, 12) if the net is probabilistic, and
-        each kept extra (B, steps, .).
+        ``mean`` (B, steps, 12), ``std`` (B, steps, 12) if the net is probabilistic, each
+        kept extra (B, steps, .), and with a generator ``sample`` (B, steps, 12): the states
+        fed back (``mean`` and ``std`` are then those predicted from the sampled history).
+
+    Raises:
+        NoVarianceHeadError: a generator is given and the net predicts no std.
     """
     B, H, S = states.shape
     if controls.shape[1] < H + steps - 1 or wind.shape[1] < H + steps - 1:
@@ -40,6 +59,7 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
                          f"{H + steps - 1} control and wind samples, got {controls.shape[1]}")
     means: list[Tensor] = []
     stds: list[Tensor] = []
+    fed: list[Tensor] = []
     extras: dict[str, list[Tensor]] = {k: [] for k in keep}
     buffer = None
     if not torch.is_grad_enabled():
@@ -55,12 +75,50 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
             stds.append(pred.std)
         for k in keep:
             extras[k].append(pred.extras[k])
+        nxt = pred.mean
+        if generator is not None:
+            if pred.std is None:
+                raise NoVarianceHeadError(
+                    "trajectory sampling needs a model with a Gaussian head (E5); this one "
+                    "predicts no std: use the seed ensemble for its rollout uncertainty "
+                    "(python eval.py ensemble=SWEEP_DIR) or set "
+                    "evaluation.rollout_uncertainty.enabled=false")
+            eps = torch.randn(nxt.shape, generator=generator, dtype=nxt.dtype,
+                              device=nxt.device)
+            nxt = nxt + pred.std * eps
+            fed.append(nxt)
         if buffer is not None:
-            buffer[:, H + j] = pred.mean
+            buffer[:, H + j] = nxt
         else:
-            window = torch.cat([window[:, 1:], pred.mean[:, None]], dim=1)
+            window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
     out = {"mean": torch.stack(means, 1)}
     if stds:
         out["std"] = torch.stack(stds, 1)
+    if fed:
+        out["sample"] = torch.stack(fed, 1)
     out.update({k: torch.stack(v, 1) for k, v in extras.items()})
     return out
+
+
+def sample_rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, steps: int,
+                   particles: int, generator: torch.Generator) -> Tensor:
+    """Trajectory sampling: `particles` sampled rollouts per start, in one batch.
+
+    Args:
+        net, states, controls, wind, steps: as for `rollout` (B starts).
+        particles: N, the sampled trajectories per start.
+        generator: the source of every draw (seeded by the caller: same seed, same samples).
+
+    Returns:
+        The sampled states (B, N, steps, 12). With a zero std they equal the deterministic
+        rollout exactly.
+
+    Raises:
+        NoVarianceHeadError: the net predicts no std.
+    """
+    if particles < 1:
+        raise ValueError(f"trajectory sampling needs at least 1 particle, got {particles}")
+    B = states.shape[0]
+    rep = lambda x: x.repeat_interleave(particles, dim=0)  # noqa: E731  start-major rows
+    out = rollout(net, rep(states), rep(controls), rep(wind), steps, generator=generator)
+    return out["sample"].view(B, particles, steps, -1)
