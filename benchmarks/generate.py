@@ -10,7 +10,7 @@ import sys
 import tempfile
 import time
 
-from ustar.data.generate import compose_dataset_config, generate_dataset, to_spec
+from ustar.data.generate import compose_dataset_config, generate_dataset
 from ustar.data.generation import sim
 from ustar.frames import FT
 
@@ -32,8 +32,7 @@ def bare_loop(spec: dict, episodes: int) -> float:
 
 
 def main(overrides: list[str]) -> None:
-    cfg = compose_dataset_config(overrides)
-    spec = to_spec(cfg)
+    spec = compose_dataset_config(overrides)
     n_eps = sum(s["count"] for s in spec["subsets"].values())
     steps = n_eps * (sim.n_samples(spec) - 1)
     cores = len(os.sched_getaffinity(0))
@@ -45,7 +44,7 @@ def main(overrides: list[str]) -> None:
     for workers in (1, cores):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            generate_dataset(cfg, tmp, workers=workers, progress=False)
+            generate_dataset(spec, tmp, workers=workers, progress=False)
             wall = time.perf_counter() - t0
         bare.append(bare_loop(spec, n_eps))
         ref = 0.5 * (bare[-2] + bare[-1])

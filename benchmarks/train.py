@@ -127,7 +127,7 @@ def main() -> None:
     from ustar.data.generate import compose_dataset_config
 
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
-    samples = round(full.episode_s / full.dt) + 1
+    samples = round(full["episode_s"] / full["dt"]) + 1
     print(f"dataset {root}: {len(dm.windows('train', 8))} training windows; {args.steps} "
           f"steps of batch "
           f"{args.batch_size}; torch threads {torch.get_num_threads()}")

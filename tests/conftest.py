@@ -7,7 +7,7 @@ tests that use them carry the ``jsbsim`` marker (``pytest -m "not jsbsim"`` runs
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
@@ -19,7 +19,9 @@ from tests.synthetic import TINY_COUNTS, TINY_EPISODE_S, write_tiny_dataset
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 #: The tiny dataset's definition as generator overrides: 4 s episodes, a few per subset. Both
-#: tiny datasets have this shape, and `cfg` passes it on, so `validate()` sees 4 s episodes.
+#: tiny datasets have this shape; `jsbsim_cfg` passes it on (the folder records it), and `cfg`
+#: takes the synthetic folder's own config (data.generator=from_manifest), so `validate()`
+#: sees 4 s episodes either way.
 TINY_DATASET = [f"episode_s={TINY_EPISODE_S:g}",
                 *[f"subsets.{name}.count={n}" for name, n in TINY_COUNTS.items()]]
 
@@ -56,12 +58,18 @@ def compose_train(*overrides: str) -> DictConfig:
         return compose("train", overrides=list(overrides))
 
 
-def _composer(root: Path, tmp_path: Path) -> Callable[..., DictConfig]:
-    """compose(*overrides): the training config on the dataset in `root`, smoke budget."""
+def _composer(root: Path, tmp_path: Path,
+              generator: Sequence[str] = ("data.generator=from_manifest",),
+              ) -> Callable[..., DictConfig]:
+    """compose(*overrides): the training config on the dataset in `root`, smoke budget,
+    with the `generator` overrides (default: the folder's own generator config, resolved as
+    train.py resolves it first, so that the model's dt and the episode length are known)."""
+    from ustar.cli.train import check_dataset_config
+
     def compose_(*overrides: str) -> DictConfig:
-        return compose_train(
+        composed = compose_train(
             f"data.root={root}",
-            *[f"data.generator.{o}" for o in TINY_DATASET],
+            *generator,
             "budget=smoke",
             "trainer.accelerator=cpu",
             "trainer.enable_progress_bar=false",
@@ -71,6 +79,8 @@ def _composer(root: Path, tmp_path: Path) -> Callable[..., DictConfig]:
             f"paths.output_dir={tmp_path / 'run'}",
             *overrides,
         )
+        check_dataset_config(composed)
+        return composed
     return compose_
 
 
@@ -83,4 +93,4 @@ def cfg(tiny_root: Path, tmp_path: Path) -> Callable[..., DictConfig]:
 @pytest.fixture
 def jsbsim_cfg(jsbsim_root: Path, tmp_path: Path) -> Callable[..., DictConfig]:
     """compose(*overrides): the training config on the JSBSim tiny dataset."""
-    return _composer(jsbsim_root, tmp_path)
+    return _composer(jsbsim_root, tmp_path, [f"data.generator.{o}" for o in TINY_DATASET])

@@ -51,13 +51,14 @@ def shas(root: Path) -> dict[int, str]:
 
 def test_compose_applies_overrides_inside_and_outside_a_hydra_app():
     cfg = compose_dataset_config(["episode_s=4", "subsets.train.count=2"])
-    assert cfg.episode_s == 4 and cfg.subsets.train.count == 2 and cfg.seed == 42
-    assert "root" not in cfg and list(cfg.subsets) == ["train", "val", "test", "ood_wind",
-                                                       "ood_param", "ood_noise", "ood_delay"]
+    assert type(cfg) is dict  # the library takes plain arguments
+    assert cfg["episode_s"] == 4 and cfg["subsets"]["train"]["count"] == 2 and cfg["seed"] == 42
+    assert "root" not in cfg and list(cfg["subsets"]) == ["train", "val", "test", "ood_wind",
+                                                          "ood_param", "ood_noise", "ood_delay"]
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         outer = GlobalHydra.instance().hydra
         inner = compose_dataset_config(["seed=7"])
-        assert inner.seed == 7 and GlobalHydra.instance().hydra is outer
+        assert inner["seed"] == 7 and GlobalHydra.instance().hydra is outer
 
 
 def test_manifest_records_versions_config_params_and_every_column(small, small_root):
@@ -144,8 +145,8 @@ def test_damaged_file_is_detected_with_file_and_repair_command(small, small_root
     with pytest.raises(DatasetError) as err:
         load_dataset(root)
     assert "ood_param/episode_0069.parquet" in str(err.value)
-    assert f"python -m ustar.data.generate root={root.resolve()}" not in str(err.value)
-    assert "python -m ustar.data.generate root=" in str(err.value)
+    # a copied folder's repair command names the copy, not the folder it was made in
+    assert f"python -m ustar.data.generate root={root.resolve()} " in str(err.value)
     problems = verify_dataset(root)
     assert len(problems) == 1 and problems[0].startswith("ood_param/episode_0069.parquet")
 

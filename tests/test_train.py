@@ -306,9 +306,10 @@ def test_config_errors_are_caught_before_training(cfg, override: str, message: s
 
 def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
     cmd = [sys.executable, str(ROOT / "train.py"), "-m", "experiment=E1", "seed=1,2",
-           f"data.root={tiny_root}", "eval=false", f"paths.log_dir={tmp_path}",
+           f"data.root={tiny_root}", "data.generator=from_manifest", "eval=false",
+           f"paths.log_dir={tmp_path}",
            "trainer.enable_progress_bar=false"]
     subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True, timeout=300)
     folders = sorted(p.parent.name for p in tmp_path.glob("multirun/*/*/metrics.json"))
-    assert folders == ["eval=False,experiment=E1,seed=1,trainer.enable_progress_bar=False",
-                       "eval=False,experiment=E1,seed=2,trainer.enable_progress_bar=False"]
+    assert folders == [f"data.generator=from_manifest,eval=False,experiment=E1,seed={seed},"
+                       "trainer.enable_progress_bar=False" for seed in (1, 2)]

@@ -38,12 +38,15 @@ class Window:
         controls: (B, H+K-1, 4)   controls at k-H+1 .. k+K-1 (the record during a rollout)
         wind:     (B, H+K-1, 3)   NED wind, same samples as controls
         future:   (B, K, 12)      clean states at k+1 .. k+K
+        episode:  (B,) int64      the id of the episode each window comes from (None for
+                                  windows built by hand), for messages about a batch
     """
 
     states: Tensor
     controls: Tensor
     wind: Tensor
     future: Tensor
+    episode: Tensor | None = None
 
     @property
     def size(self) -> int:
@@ -62,16 +65,20 @@ class Window:
 
     def to(self, device: torch.device | str) -> Window:
         """Move every tensor to `device`."""
-        return Window(**{f.name: getattr(self, f.name).to(device) for f in fields(self)})
+        return Window(**{f.name: None if getattr(self, f.name) is None
+                         else getattr(self, f.name).to(device) for f in fields(self)})
 
     @staticmethod
     def collate(items: list[Window]) -> Window:
         """Stack single windows (batch dim 1 or none) into one batch."""
-        def cat(name: str) -> Tensor:
+        def cat(name: str, dims: int) -> Tensor | None:
             parts = [getattr(w, name) for w in items]
-            return torch.cat([p if p.dim() == 3 else p.unsqueeze(0) for p in parts])
+            if any(p is None for p in parts):
+                return None
+            return torch.cat([p if p.dim() == dims else p.unsqueeze(0) for p in parts])
 
-        return Window(**{f.name: cat(f.name) for f in fields(Window)})
+        return Window(**{f.name: cat(f.name, 1 if f.name == "episode" else 3)
+                         for f in fields(Window)})
 
 
 @dataclass

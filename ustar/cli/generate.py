@@ -9,7 +9,7 @@ import hydra
 from omegaconf import DictConfig
 
 from ustar.data.episodes import DatasetError
-from ustar.data.generate import CONF_DIR, generate_dataset, summary
+from ustar.data.generate import CONF_DIR, generate_dataset, summary, to_spec
 from ustar.data.generation import GenerationError
 
 
@@ -17,7 +17,8 @@ from ustar.data.generation import GenerationError
 def main(cfg: DictConfig) -> None:
     """Hydra entry point: generate, then print the folder and one line per subset."""
     try:
-        root = generate_dataset(cfg, cfg.root, workers=cfg.workers, progress=cfg.progress)
+        root = generate_dataset(to_spec(cfg), cfg.root, workers=cfg.workers,
+                                progress=cfg.progress)
     except (ValueError, DatasetError, GenerationError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)

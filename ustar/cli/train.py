@@ -15,11 +15,17 @@ import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import InterpolationResolutionError
 
 from ustar import runs
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
-from ustar.data.episodes import atomic_write_json, atomic_write_text
+from ustar.data.episodes import (
+    atomic_write_json,
+    atomic_write_text,
+    is_from_manifest,
+    resolve_generator,
+)
 from ustar.errors import UserError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS
@@ -116,8 +122,26 @@ class Plan:
     resume: Path | None
 
 
+def check_dataset_config(cfg: DictConfig) -> None:
+    """Refuse a dataset folder made with another data.generator config before any work,
+    and replace ``data.generator=from_manifest`` by the config the folder records, so that
+    the checks below and the run's config.yaml see the config of the data trained on."""
+    generator = to_plain(cfg.data.generator)
+    try:
+        root = str(cfg.data.root)
+    except InterpolationResolutionError:  # the default root is named after generator.seed
+        if not is_from_manifest(generator):
+            raise
+        raise ConfigError("data.generator=from_manifest takes an existing dataset folder: "
+                          "name it with data.root=DIR") from None
+    resolved = resolve_generator(root, generator)
+    if is_from_manifest(generator):
+        cfg.data.generator = resolved
+
+
 def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
+    check_dataset_config(cfg)
     encoder = cfg.model.net.get("encoder")
     if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
         raise ConfigError(f"model.net.encoder._target_={encoder.get('_target_')!r} is not a "

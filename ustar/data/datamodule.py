@@ -1,7 +1,8 @@
 """FlightDataModule: history windows of the generated episodes, split by episode (SPEC §2).
 
 ``prepare_data`` generates the dataset when it is missing (as torchvision datasets download
-theirs), so a first ``python train.py`` on a fresh checkout just works. ``setup`` loads and
+theirs), so a first ``python train.py`` on a fresh checkout just works; a folder made with
+another generator config is refused, never used silently. ``setup`` loads and
 verifies it, fits the normalisation on the training episodes only, and builds window
 datasets for train, val, test and every other subset. The statistics are returned from
 ``state_dict()`` so they travel with the checkpoint, with the state of the training
@@ -19,7 +20,14 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader
 
-from ustar.data.episodes import Dataset, Episode, check_dataset
+from ustar.data.episodes import (
+    MANIFEST,
+    Dataset,
+    DatasetError,
+    Episode,
+    check_dataset,
+    resolve_generator,
+)
 from ustar.data.normalization import Statistics, fit_statistics
 from ustar.data.windows import WindowDataset, identity_collate
 
@@ -32,7 +40,10 @@ class FlightDataModule(L.LightningDataModule):
 
     Args:
         root: dataset folder (generated there if missing).
-        generator: the dataset definition (``conf/generator/c172x.yaml``) used to generate it.
+        generator: the dataset definition (``conf/generator/c172x.yaml``) used to generate it;
+            an existing folder must record the same one. ``"from_manifest"``
+            (``data.generator=from_manifest``) takes the folder's own; None compares nothing
+            and generates nothing.
         history: H, samples of history per window.
         horizon: K, future targets per training window (the longest rollout trained).
         batch_size: windows per batch.
@@ -71,16 +82,17 @@ class FlightDataModule(L.LightningDataModule):
 
     # -- data on disk ---------------------------------------------------------------------
     def prepare_data(self) -> None:
-        """Generate the dataset (only what is missing) unless it is complete."""
-        if (self.root / "manifest.json").is_file() and not check_dataset(self.root,
-                                                                         checksums=False):
+        """Refuse a folder made with another generator config; then generate the dataset
+        (only what is missing) unless it is complete."""
+        generator = resolve_generator(self.root, self.generator)
+        if (self.root / MANIFEST).is_file() and not check_dataset(self.root, checksums=False):
             return
-        if self.generator is None:
-            raise FileNotFoundError(f"dataset {self.root} is missing or incomplete and no "
-                                    "data.generator config is given to generate it")
+        if generator is None:
+            raise DatasetError(f"dataset {self.root} is missing or incomplete and no "
+                               "data.generator config is given to generate it")
         from ustar.data.generate import generate_dataset  # JSBSim only when generating
 
-        generate_dataset(self.generator, self.root, workers=self.generate_workers)
+        generate_dataset(generator, self.root, workers=self.generate_workers)
 
     def setup(self, stage: str | None = None) -> None:
         """Load (verified), fit normalisation on train, build the window datasets."""

@@ -12,7 +12,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
+import re
+import uuid
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ustar.channels import CONTROL_NAMES, JSB_POSITION_NAMES, STATE_NAMES, WIND_NAMES
+from ustar.errors import UserError
 
 MANIFEST = "manifest.json"
 FORMAT = "ustar-dataset/1"
@@ -42,9 +44,15 @@ COLUMNS: tuple[str, ...] = (
 )
 #: Columns an episode must have for the models (the rest are diagnostics).
 REQUIRED_COLUMNS: tuple[str, ...] = ("t", *STATE_NAMES, *CONTROL_NAMES, *WIND_NAMES)
+#: Keys of every ``episodes`` entry of a manifest (``sha256`` and ``params`` are null until
+#: the episode is written).
+ENTRY_KEYS: tuple[str, ...] = ("id", "subset", "file", "sha256", "params")
+#: How a temporary file of `_atomic_replace` is named: ``.<target>.<pid>.<random>.tmp``
+#: (older versions wrote ``.<target>.<random>.tmp``, without the writer's process id).
+TMP_NAME = re.compile(r"\.(?P<target>.+?)\.(?:(?P<pid>\d+)\.)?[0-9a-z_]+\.tmp")
 
 
-class DatasetError(RuntimeError):
+class DatasetError(UserError):
     """A dataset folder is missing, incomplete, corrupt or made with another config."""
 
 
@@ -117,6 +125,41 @@ class Episode:
         )
 
 
+def nonfinite_problem(episode: Episode) -> str | None:
+    """What is not finite in an episode (its first such sample: column and time), or None.
+
+    ``t`` and the state, control and wind columns must be finite everywhere, and so must
+    ``obs_available``; an ``obs_*`` column may hold NaN or inf only where ``obs_available``
+    is 0, a documented gap (SPEC §1.1, §1.4). Other diagnostics are not checked. One
+    vectorised pass over the episode.
+    """
+    names = ["t", *STATE_NAMES, *CONTROL_NAMES, *WIND_NAMES]
+    parts = [episode.t[:, None], episode.states, episode.controls, episode.wind]
+    available = episode.extra.get("obs_available")
+    if available is not None:
+        names.append("obs_available")
+        parts.append(available[:, None])
+    values = np.concatenate(parts, axis=1)
+    bad = ~np.isfinite(values)
+    obs = [n for n in OBS_NAMES if n in episode.extra]
+    if obs:
+        observed = np.stack([episode.extra[n] for n in obs], axis=1)
+        # a gap is where obs_available is 0 (a NaN availability is reported itself)
+        gap = np.zeros(episode.length, bool) if available is None else available == 0
+        names.extend(obs)
+        values = np.concatenate([values, observed], axis=1)
+        bad = np.concatenate([bad, ~np.isfinite(observed) & ~gap[:, None]], axis=1)
+    if not bad.any():
+        return None
+    row = int(np.argmax(bad.any(axis=1)))
+    col = int(np.argmax(bad[row]))
+    name, t = names[col], episode.t[row]
+    rule = ("obs_* columns may be non-finite only where obs_available is 0"
+            if name in obs else "t, state, control and wind columns must be finite")
+    return (f"column {name!r} is {values[row, col]} at t={t:.6g} s (row {row}; "
+            f"{int(bad.sum())} non-finite value(s) in the file); {rule}")
+
+
 def episode_file(subset: str, episode_id: int) -> str:
     """Relative path of an episode file inside a dataset folder."""
     return f"{subset}/episode_{episode_id:04d}.parquet"
@@ -134,14 +177,53 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
 def _atomic_replace(path: Path, write: Any) -> None:
     """Call `write(tmp_path)` and rename the result onto `path` (same folder, atomic)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    # a unique name created with open(..., "x"), not mkstemp: the file gets the umask's usual
+    # mode (mkstemp's is 0600); the writer's pid in the name tells orphans from live writes
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
     try:
-        write(Path(tmp))
+        with open(tmp, "xb"):
+            pass
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def _running(pid: int) -> bool:
+    """Whether a process `pid` runs on this machine (it may belong to another user)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_orphan_tmp(folder: str | os.PathLike[str], target_glob: str = "*") -> list[Path]:
+    """Delete the temporary files that interrupted atomic writes left in `folder`.
+
+    A temporary file is an orphan when the process named in it no longer runs (or, written
+    by an older version, it names none); a live writer's file is kept.
+
+    Args:
+        folder: the folder holding the targets.
+        target_glob: whose leftovers (``episode_*.parquet``, ``manifest.json``).
+
+    Returns:
+        the files removed.
+    """
+    removed = []
+    for tmp in Path(folder).glob(f".{target_glob}.*.tmp"):
+        m = TMP_NAME.fullmatch(tmp.name)
+        if m is None or not tmp.is_file():
+            continue
+        if m["pid"] is not None and _running(int(m["pid"])):
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
@@ -173,12 +255,21 @@ def write_episode(path: str | os.PathLike[str], episode: Episode) -> str:
 
 def read_episode(path: str | os.PathLike[str], episode_id: int, subset: str,
                  params: dict[str, Any] | None = None) -> Episode:
-    """Read one episode file; a truncated or unreadable file raises `DatasetError`."""
+    """Read one episode file.
+
+    Raises:
+        DatasetError: a truncated or unreadable file, a missing column, or a non-finite
+            value where none may be (`nonfinite_problem`: the column and the time).
+    """
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException) as err:
         raise DatasetError(f"{path}: cannot read episode file ({err})") from err
-    return Episode.from_table(table, episode_id, subset, params, source=str(path))
+    episode = Episode.from_table(table, episode_id, subset, params, source=str(path))
+    problem = nonfinite_problem(episode)
+    if problem is not None:
+        raise DatasetError(f"{path}: {problem}")
+    return episode
 
 
 def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
@@ -195,13 +286,119 @@ def read_manifest(root: str | os.PathLike[str]) -> dict[str, Any]:
         raise DatasetError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT!r}")
     if not isinstance(manifest.get("episodes"), list):
         raise DatasetError(f"{path}: no 'episodes' list")
+    for i, entry in enumerate(manifest["episodes"]):
+        is_dict = isinstance(entry, dict)
+        missing = [k for k in ENTRY_KEYS if k not in entry] if is_dict else list(ENTRY_KEYS)
+        if missing:
+            who = f"episode {entry['id']}" if is_dict and "id" in entry else f"episodes[{i}]"
+            raise DatasetError(
+                f"{path}: {who} has no {', '.join(repr(k) for k in missing)} key; restore it "
+                "(sha256 and params may be null: the episode is then generated again) or "
+                f"regenerate the folder: {regenerate_hint(root, manifest)}")
     return manifest
 
 
+def hydra_string(value: str) -> str:
+    """`value` as a Hydra override value: bare if it is a plain word or path, else quoted."""
+    if re.fullmatch(r"[A-Za-z_/][\w\-./]*", value) and value not in ("null", "true", "false"):
+        return value
+    return "'" + value.replace("'", "\\'") + "'"
+
+
+def root_argument(root: str | os.PathLike[str]) -> str:
+    """The ``root=DIR`` argument of a command that writes the dataset folder `root`."""
+    return f"root={hydra_string(str(Path(root).resolve()))}"
+
+
+#: The ``root=`` argument of a recorded command (bare, or in Hydra's single quotes).
+ROOT_ARGUMENT = re.compile(r"(?<!\S)root=('(?:[^'\\]|\\.)*'|\S+)")
+
+
 def regenerate_hint(root: str | os.PathLike[str], manifest: dict[str, Any]) -> str:
-    """The command that repairs a dataset folder, as the manifest records it."""
+    """The command that repairs the dataset folder `root`, as its manifest records it but
+    naming `root` itself (the manifest of a moved or copied folder names where it was made)."""
     hint = manifest.get("regenerate")
-    return str(hint) if hint else f"regenerate the dataset in {root}"
+    if not hint:
+        return f"regenerate the dataset in {root}"
+    return ROOT_ARGUMENT.sub(lambda _: root_argument(root), str(hint), count=1)
+
+
+#: Differing keys a refusal names at most (the rest are counted), so that it stays one line.
+MAX_LISTED_DIFFERENCES = 8
+
+
+def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """``key: old -> new`` for every dotted key where two nested dicts differ."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = list(dict.fromkeys([*old, *new]))
+        return [d for k in keys
+                for d in config_diff(old.get(k, "<absent>"), new.get(k, "<absent>"),
+                                     f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix[:-1]}: {old!r} -> {new!r}"]
+
+
+def check_same_config(root: str | os.PathLike[str], manifest: dict[str, Any],
+                      config: dict[str, Any]) -> None:
+    """Raise `DatasetError` naming the differing keys unless the folder `root` was made with
+    the generator config `config`, as its manifest records it."""
+    diffs = config_diff(manifest.get("config") or {}, config)
+    if not diffs:
+        return
+    listed = "; ".join(diffs[:MAX_LISTED_DIFFERENCES])
+    if len(diffs) > MAX_LISTED_DIFFERENCES:
+        listed += f"; and {len(diffs) - MAX_LISTED_DIFFERENCES} more"
+    raise DatasetError(
+        f"{root} was generated with a different dataset config (folder -> requested: "
+        f"{listed}); use another root, delete the folder, regenerate it with its own config "
+        f"({regenerate_hint(root, manifest)}), or train on it as it is with "
+        "data.generator=from_manifest")
+
+
+#: ``data.generator=from_manifest``: use a dataset folder with the config it records. The
+#: override gives this string; ``conf/generator/from_manifest.yaml`` gives {FROM_MANIFEST: true}.
+FROM_MANIFEST = "from_manifest"
+
+
+def is_from_manifest(generator: Any) -> bool:
+    """Whether a generator config is the ``from_manifest`` option (either form)."""
+    return generator == FROM_MANIFEST or (isinstance(generator, dict)
+                                          and generator.get(FROM_MANIFEST) is True)
+
+
+def resolve_generator(root: str | os.PathLike[str],
+                      generator: dict[str, Any] | str | None) -> dict[str, Any] | None:
+    """The generator config to use the dataset folder `root` with.
+
+    Args:
+        root: the dataset folder (it need not exist yet).
+        generator: a generator config (``conf/generator/c172x.yaml``), the ``from_manifest``
+            option (`is_from_manifest`), or None (nothing compared: the folder as it is).
+
+    Returns:
+        `generator`, once the folder's manifest (if there is one) is found to record the
+        same; for ``from_manifest``, the config that the folder's manifest records.
+
+    Raises:
+        DatasetError: the folder records another config (naming the differing keys), or
+            ``from_manifest`` comes with other keys or without a dataset folder.
+    """
+    manifest = read_manifest(root) if (Path(root) / MANIFEST).is_file() else None
+    if is_from_manifest(generator):
+        extra = sorted(k for k in generator if k != FROM_MANIFEST) \
+            if isinstance(generator, dict) else []
+        if extra:
+            raise DatasetError("data.generator=from_manifest takes the folder's own config; "
+                               f"drop the other data.generator keys {extra}")
+        if manifest is None:
+            raise DatasetError(f"data.generator=from_manifest: {root} holds no {MANIFEST}; "
+                               "point data.root at an existing dataset folder")
+        return manifest.get("config")
+    if isinstance(generator, str):
+        raise DatasetError(f"data.generator={generator}: not a generator config; choose "
+                           "data.generator=from_manifest or a file of conf/generator/")
+    if generator is not None and manifest is not None:
+        check_same_config(root, manifest, generator)
+    return generator
 
 
 def check_dataset(root: str | os.PathLike[str], subsets: Sequence[str] | None = None,
@@ -274,6 +471,11 @@ def load_dataset(root: str | os.PathLike[str], subsets: Iterable[str] | None = N
     by_subset: dict[str, list[Episode]] = {s: [] for s in known if wanted is None or s in wanted}
     for entry in sorted(manifest["episodes"], key=lambda e: e["id"]):
         if entry["subset"] in by_subset:
-            by_subset[entry["subset"]].append(read_episode(
-                root / entry["file"], entry["id"], entry["subset"], entry.get("params")))
+            try:
+                episode = read_episode(root / entry["file"], entry["id"], entry["subset"],
+                                       entry.get("params"))
+            except DatasetError as err:
+                raise DatasetError(f"{err}. To repair: delete the file, then "
+                                   f"{regenerate_hint(root, manifest)}") from None
+            by_subset[entry["subset"]].append(episode)
     return Dataset(root=root, manifest=manifest, by_subset=by_subset)

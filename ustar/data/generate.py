@@ -4,8 +4,9 @@
 
 The dataset definition is ``conf/generator/c172x.yaml`` (top level of ``conf/generate.yaml``).
 A folder holds ``manifest.json`` and ``<subset>/episode_<id>.parquet``; rerunning fills in
-what is missing and refuses a folder made with a different definition. The DataModule calls
-`ensure_dataset(cfg.data.generator, root)`.
+what is missing, removes what interrupted writes left, and refuses a folder made with a
+different definition. The functions take the definition as a plain dict (`to_spec` converts
+a composed config); the DataModule calls `generate_dataset(generator, root)`.
 """
 
 from __future__ import annotations
@@ -32,12 +33,15 @@ from ustar.data.episodes import (
     FORMAT,
     MANIFEST,
     Dataset,
-    DatasetError,
     Episode,
     atomic_write_json,
+    check_same_config,
     episode_file,
+    hydra_string,
     load_dataset,
     read_manifest,
+    remove_orphan_tmp,
+    root_argument,
     sha256_file,
     write_episode,
 )
@@ -52,8 +56,9 @@ MANIFEST_EVERY_S = 1.0
 
 
 # --------------------------------------------------------------------------- config
-def compose_dataset_config(overrides: Sequence[str] = ()) -> DictConfig:
-    """The dataset definition (conf/generator/c172x.yaml) with Hydra overrides applied.
+def compose_dataset_config(overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """The dataset definition (conf/generator/c172x.yaml) with Hydra overrides applied, as
+    the plain resolved dict that the functions here take.
 
     Works inside a running Hydra app too: the global Hydra state is set aside and restored.
 
@@ -75,11 +80,12 @@ def compose_dataset_config(overrides: Sequence[str] = ()) -> DictConfig:
     with_flags = OmegaConf.to_container(cfg, resolve=False)
     for key in APP_KEYS:
         with_flags.pop(key, None)
-    return OmegaConf.create(with_flags)
+    return to_spec(OmegaConf.create(with_flags))
 
 
 def to_spec(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
-    """Plain resolved dict of a dataset definition (app keys like `root` dropped)."""
+    """Plain resolved dict of a dataset definition (app keys like `root` dropped): what a
+    Hydra app passes to the functions here."""
     if isinstance(cfg, DictConfig):
         spec = OmegaConf.to_container(cfg, resolve=True)
     else:
@@ -89,18 +95,17 @@ def to_spec(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
     return spec
 
 
-def validate_dataset_config(cfg: DictConfig | dict[str, Any]) -> None:
+def _plain(spec: dict[str, Any]) -> dict[str, Any]:
+    """`spec` itself once it is a plain dict (a DictConfig goes through `to_spec` first)."""
+    if not isinstance(spec, dict):
+        raise TypeError(f"a dataset definition is a plain dict, not {type(spec).__name__}; "
+                        "convert a composed config with ustar.data.generate.to_spec")
+    return spec
+
+
+def validate_dataset_config(spec: dict[str, Any]) -> None:
     """Check every configured constant and range; ValueError names key, value and range."""
-    validate_spec(to_spec(cfg))
-
-
-def _diff(old: Any, new: Any, prefix: str = "") -> list[str]:
-    """Dotted keys where two nested dicts differ."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        keys = list(dict.fromkeys([*old, *new]))
-        return [d for k in keys for d in _diff(old.get(k, "<absent>"), new.get(k, "<absent>"),
-                                               f"{prefix}{k}.")]
-    return [] if old == new else [f"{prefix[:-1]}: {old!r} -> {new!r}"]
+    validate_spec(_plain(spec))
 
 
 def _hydra_value(v: Any) -> str:
@@ -114,9 +119,7 @@ def _hydra_value(v: Any) -> str:
         return "[" + ",".join(_hydra_value(x) for x in v) + "]"
     if isinstance(v, dict):
         return "{" + ",".join(f"{k}:{_hydra_value(x)}" for k, x in v.items()) + "}"
-    s = str(v)
-    return s if re.fullmatch(r"[A-Za-z_/][\w\-./]*", s) and s not in ("null", "true", "false") \
-        else "'" + s.replace("'", "\\'") + "'"
+    return hydra_string(str(v))
 
 
 @functools.lru_cache(maxsize=4)
@@ -155,8 +158,7 @@ def overrides_from_default(spec: dict[str, Any]) -> list[str]:
 
 def regenerate_command(spec: dict[str, Any], root: str | os.PathLike[str]) -> str:
     """The exact command line that (re)generates this dataset in `root`."""
-    root_arg = f"root={_hydra_value(str(Path(root).resolve()))}"
-    parts = ["python", "-m", "ustar.data.generate", root_arg]
+    parts = ["python", "-m", "ustar.data.generate", root_argument(root)]
     return " ".join(parts + [f"'{o}'" if re.search(r"[\[\]{}~ ,'*]", o) else o
                              for o in overrides_from_default(spec)])
 
@@ -174,10 +176,9 @@ def _episode(spec: dict[str, Any], episode_id: int) -> Episode:
         params=params)
 
 
-def generate_episode(cfg: DictConfig | dict[str, Any], episode_id: int) -> Episode:
+def generate_episode(spec: dict[str, Any], episode_id: int) -> Episode:
     """One episode alone, identical to the same episode of a full run."""
-    spec = to_spec(cfg)
-    validate_spec(spec)
+    validate_spec(_plain(spec))
     return _episode(spec, episode_id)
 
 
@@ -221,12 +222,15 @@ def _workers(workers: int | None) -> int:
     return workers
 
 
-def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[str],
+def generate_dataset(spec: dict[str, Any], root: str | os.PathLike[str],
                      workers: int | None = 1, progress: bool = True) -> Path:
     """Generate the missing episodes of a dataset folder.
 
+    Temporary files that an interrupted run left behind are removed first.
+
     Args:
-        cfg: the dataset definition (the contents of conf/generator/c172x.yaml).
+        spec: the dataset definition (the contents of conf/generator/c172x.yaml), a plain
+            dict (`to_spec` converts a composed config).
         root: dataset folder (created if missing).
         workers: processes (None: all cores); the bytes do not depend on it.
         progress: show a progress bar.
@@ -236,26 +240,23 @@ def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[s
 
     Raises:
         ValueError: invalid definition (before any simulation).
-        DatasetError: the folder was made with a different definition.
+        DatasetError: the folder was made with a different definition, or its manifest
+            is damaged.
         sim.GenerationError: an episode failed (the others stay written and recorded).
     """
-    spec = to_spec(cfg)
-    validate_spec(spec)
+    validate_spec(_plain(spec))
     root = Path(root)
     n_workers = _workers(workers)
     if (root / MANIFEST).exists():
         manifest = read_manifest(root)
-        diffs = _diff(manifest.get("config"), spec)
-        if diffs:
-            listing = "\n  ".join(diffs)
-            raise DatasetError(
-                f"{root} was generated with a different dataset config; differing keys "
-                f"(folder -> requested):\n  {listing}\nUse another root, delete the folder, or "
-                f"regenerate it with its own config: {manifest.get('regenerate')}")
+        check_same_config(root, manifest, spec)
         manifest["regenerate"] = regenerate_command(spec, root)
     else:
         manifest = _fresh_manifest(spec, root)
     root.mkdir(parents=True, exist_ok=True)
+    remove_orphan_tmp(root, MANIFEST)
+    for name in spec["subsets"]:
+        remove_orphan_tmp(root / name, "episode_*.parquet")
     atomic_write_json(root / MANIFEST, manifest)
 
     todo = []
@@ -294,11 +295,11 @@ def generate_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[s
     return root
 
 
-def ensure_dataset(cfg: DictConfig | dict[str, Any], root: str | os.PathLike[str],
+def ensure_dataset(spec: dict[str, Any], root: str | os.PathLike[str],
                    workers: int | None = None, progress: bool = True,
                    subsets: Sequence[str] | None = None) -> Dataset:
     """Generate what is missing, then load the dataset verified (checksums included)."""
-    generate_dataset(cfg, root, workers=workers, progress=progress)
+    generate_dataset(spec, root, workers=workers, progress=progress)
     return load_dataset(root, subsets, verify=True)
 
 

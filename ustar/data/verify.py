@@ -1,7 +1,8 @@
 """Check a dataset folder against its manifest: ``python -m ustar.data.verify root=DIR``.
 
 Names every problem (missing, truncated or modified file, missing column, wrong length,
-episodes missing from the manifest) and prints the command that repairs the folder.
+a non-finite value where none may be, episodes missing from the manifest) and prints the
+command that repairs the folder.
 """
 
 from __future__ import annotations
@@ -10,7 +11,14 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from ustar.data.episodes import COLUMNS, check_dataset, read_manifest
+from ustar.data.episodes import (
+    COLUMNS,
+    REQUIRED_COLUMNS,
+    Episode,
+    check_dataset,
+    nonfinite_problem,
+    read_manifest,
+)
 
 
 def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
@@ -24,7 +32,8 @@ def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
     if "episode_s" in config and "dt" in config:
         expected_rows = round(config["episode_s"] / config["dt"]) + 1
     ids = {e["id"] for e in manifest["episodes"]}
-    for name, sub in (manifest.get("subsets") or {}).items():
+    subsets = manifest.get("subsets")  # a PX4 conversion lists names only
+    for name, sub in (subsets if isinstance(subsets, dict) else {}).items():
         wanted = range(sub["first_id"], sub["first_id"] + sub["count"])
         missing = [i for i in wanted if i not in ids]
         if missing:
@@ -34,15 +43,19 @@ def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
             continue
         path = root / entry["file"]
         try:
-            meta = pq.read_metadata(path)
+            table = pq.read_table(path)
         except Exception as err:
             problems.append(f"{entry['file']}: unreadable Parquet ({err})")
             continue
-        absent = [c for c in COLUMNS if c not in meta.schema.names]
+        absent = [c for c in COLUMNS if c not in table.column_names]
         if absent:
             problems.append(f"{entry['file']}: missing columns {absent}")
-        if expected_rows is not None and meta.num_rows != expected_rows:
-            problems.append(f"{entry['file']}: {meta.num_rows} rows, expected {expected_rows}")
+        if not set(REQUIRED_COLUMNS) - set(table.column_names):
+            nonfinite = nonfinite_problem(Episode.from_table(table, entry["id"], entry["subset"]))
+            if nonfinite is not None:
+                problems.append(f"{entry['file']}: {nonfinite}")
+        if expected_rows is not None and table.num_rows != expected_rows:
+            problems.append(f"{entry['file']}: {table.num_rows} rows, expected {expected_rows}")
         if entry.get("params") is None:
             problems.append(f"{entry['file']}: manifest has no sampled parameters")
     return problems

@@ -57,6 +57,8 @@ class WindowDataset(Dataset):
                   for a, b in itertools.pairwise(offsets.tolist())]
         self.starts = torch.cat(starts)
         self.episode_of = torch.cat([torch.full((len(s),), i) for i, s in enumerate(starts)])
+        # each window's episode id, served with the batch (a non-finite loss names them)
+        self.window_episode = torch.tensor(self.episode_ids, dtype=torch.int64)[self.episode_of]
         self._steps = torch.arange(history + horizon)
 
     def __len__(self) -> int:
@@ -64,20 +66,22 @@ class WindowDataset(Dataset):
 
     def __getitem__(self, index: int) -> Window:
         rows = self.base[int(self.starts[index]): int(self.starts[index]) + len(self._steps)]
-        return self._split(rows.unsqueeze(0))
+        return self._split(rows.unsqueeze(0), self.window_episode[index: index + 1])
 
     def __getitems__(self, indices: list[int]) -> Window:
         """Batched fetch (used by DataLoader): one gather for the whole batch."""
-        rows = self.base[self.starts[torch.as_tensor(indices)][:, None] + self._steps]
-        return self._split(rows)
+        index = torch.as_tensor(indices)
+        rows = self.base[self.starts[index][:, None] + self._steps]
+        return self._split(rows, self.window_episode[index])
 
-    def _split(self, rows: Tensor) -> Window:  # rows (B, H+K, 19)
+    def _split(self, rows: Tensor, episode: Tensor) -> Window:  # rows (B, H+K, 19)
         H = self.history
         return Window(
             states=rows[:, :H, :STATE_DIM],
             controls=rows[:, :-1, STATE_DIM:STATE_DIM + CONTROL_DIM],
             wind=rows[:, :-1, STATE_DIM + CONTROL_DIM:],
             future=rows[:, H:, :STATE_DIM],
+            episode=episode,
         )
 
 

@@ -13,6 +13,7 @@ import lightning as L
 import torch
 from torch import Tensor
 
+from ustar.errors import UserError
 from ustar.lit import losses
 from ustar.metrics import regression_metrics, z_scored
 from ustar.models.predictor import NextStatePredictor
@@ -22,6 +23,10 @@ from ustar.utils.build import build
 
 #: Parameter groups by sub-module; a stage can train or re-scale each one.
 GROUPS = ("physics", "encoder", "head", "gate", "variance")
+
+
+class NonFiniteLossError(UserError):
+    """The training loss became NaN or inf: training stops before the step is taken."""
 
 
 class DynamicsModule(L.LightningModule):
@@ -64,10 +69,24 @@ class DynamicsModule(L.LightningModule):
         terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
                                 self.loss_weights, norm.delta_std,
                                 self.net.dt)
+        # stop before a NaN or inf reaches the weights (one scalar check per step)
+        if not bool(torch.isfinite(terms["total"])):
+            self._stop_nonfinite(terms, batch)
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()},
                       batch_size=batch.size, prog_bar=False)
         self.log("train/loss", terms["total"].detach(), batch_size=batch.size, prog_bar=True)
         return terms["total"]
+
+    def _stop_nonfinite(self, terms: dict[str, Tensor], batch: Window) -> None:
+        """Raise `NonFiniteLossError` naming the loss terms and the batch's episodes."""
+        bad = sorted(k for k, v in terms.items() if k != "total" and not bool(torch.isfinite(v)))
+        episodes = ("unknown episodes" if batch.episode is None
+                    else f"training episodes {sorted(set(batch.episode.tolist()))}")
+        raise NonFiniteLossError(
+            f"the training loss is {float(terms['total'].detach())} (terms {bad}) at epoch "
+            f"{self.current_epoch}, step {self.global_step}, stage {self.stage_index + 1}; the "
+            f"batch holds windows of {episodes}: check them (python -m ustar.data.verify "
+            "root=<data.root>), or lower the learning rate if the run diverged")
 
     # -- validation / test --------------------------------------------------------------
     def _one_step(self, batch: Window, metrics: Any, prefix: str) -> None:
