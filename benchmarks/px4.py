@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from hydra import compose, initialize_config_dir
 
+from ustar.cli.px4 import arguments
 from ustar.data.px4.convert import convert_dataset
 from ustar.data.px4.fixtures import episode_topics, synthetic_episode, write_fixture
 
@@ -60,7 +61,7 @@ def convert_only(log: Path, root: Path) -> None:
     with initialize_config_dir(version_base="1.3", config_dir=CONF):
         cfg = compose("px4", overrides=[f"input={log}", f"root={root}", "overwrite=true"])
     t0 = time.perf_counter()
-    manifest = convert_dataset(cfg)
+    manifest = convert_dataset(**arguments(cfg))
     wall = time.perf_counter() - t0
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
     print(json.dumps({"wall_s": wall, "peak_rss_mb": peak_mb,

@@ -2,6 +2,7 @@
 # python eval.py run=RUN_DIR subset=ood_wind only some subsets (writes RUN_DIR/eval/subset=.../)
 # python eval.py run=RUN_DIR data=px4 data.root=OUT   real flights converted by ustar.data.px4
 # python eval.py aggregate=MULTIRUN_DIR      five-seed tables and figures of all runs below
+# python eval.py ensemble=SWEEP_DIR          the seed runs of one variant as an ensemble (SWEEP_DIR/ensemble/)
 defaults:
   - _self_
   - paths: default
@@ -11,7 +12,10 @@ defaults:
 
 run: null          # a training run folder (config.yaml + checkpoints/)
 aggregate: null    # a folder holding evaluated runs (a multirun folder)
+ensemble: null     # a sweep folder of one variant's seed runs: rollout uncertainty of their deep ensemble
 subset: null       # a subset name or a list; null: evaluation.subsets
+checkpoint: last   # last: the final model; best: the best one-step epoch (into .../checkpoint=best/)
+allow_targets: []  # your own classes a checkpoint may name, e.g. [mypkg.MyEncoder] (docs/reliability.md)
 
 hydra:
   run:

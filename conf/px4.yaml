@@ -3,7 +3,7 @@
 input: ???            # a folder (searched for *.ulg, recursively) or a list of .ulg files
 root: ???             # output dataset folder (manifest.json + <subset>/episode_NNNN.parquet)
 subset: px4           # subset name of every episode
-overwrite: false      # replace an existing dataset in `root` (its old episode files are removed)
+overwrite: false      # replace an earlier conversion in `root` (only once the new one succeeded)
 
 rate_hz: 50           # common clock (SPEC §5), same as the simulated episodes
 

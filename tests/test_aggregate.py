@@ -267,7 +267,7 @@ def test_no_reference_variant_still_aggregates(tmp_path: Path) -> None:
 
 
 def test_bad_input_errors_name_file_key_and_value(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="not a directory"):
+    with pytest.raises(RunError, match="is not a folder"):
         find_runs(tmp_path / "missing")
     write_run(tmp_path / "only", "E5", 42, None)
     with pytest.raises(AggregateError, match=r"nothing to aggregate.*1 run folder"):

@@ -16,6 +16,7 @@ seconds (imports), so the tables hold only the cases issue #10 names.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +65,38 @@ def snapshot(path: Path) -> dict[str, str]:
 
 
 # -- DATA_CASES: the data side (helper B1 adds its rows here) ------------------------------
+DATA_TRAIN = ("train.py", "experiment=E1", "budget=smoke", "eval=false", "torch_threads=1",
+              "paths.log_dir={tmp}/logs")
+
+
+def nan_dataset(paths: dict[str, Path]) -> None:
+    """{tmp}/nan: the tiny dataset with a NaN in one training episode's q, re-checksummed."""
+    from tests.test_data_hardening import rewrite_episode, set_value
+
+    rewrite_episode(paths["tiny"], paths["tmp"] / "nan", set_value("q", np.nan))
+
+
+def manifest_without_sha256(paths: dict[str, Path]) -> None:
+    """{tmp}/nosha: a manifest of the default config whose episode 2 lost its sha256 key."""
+    from tests.test_data_hardening import default_manifest_copy
+
+    manifest = default_manifest_copy(paths["tiny"], paths["tmp"] / "nosha")
+    del manifest["episodes"][2]["sha256"]
+    (paths["tmp"] / "nosha" / "manifest.json").write_text(json.dumps(manifest))
+
+
 DATA_CASES: list[Case] = [
+    Case("train_on_a_nan_episode", (*DATA_TRAIN, "data.root={tmp}/nan",
+                                    "data.generator=from_manifest"),
+         "{tmp}/nan/train/episode_0001.parquet: column 'q' is nan at t=1.24 s",
+         unchanged=("{tmp}/nan",), setup=nan_dataset),
+    Case("train_on_a_folder_made_with_another_config",
+         (*DATA_TRAIN, "data.root={tiny}", "data.generator.seed=142"),
+         "{tiny} was generated with a different dataset config (folder -> requested: ",
+         unchanged=("{tiny}", "{tmp}/logs")),
+    Case("generate_with_a_manifest_entry_without_sha256",
+         ("-m", "ustar.data.generate", "root={tmp}/nosha"), "episode 2 has no 'sha256' key",
+         unchanged=("{tmp}/nosha",), setup=manifest_without_sha256),
 ]
 # -- end of DATA_CASES ---------------------------------------------------------------------
 

@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from pyulog import ULog
 
 from tests.px4_fixture import FIXTURE
+from ustar.cli.px4 import arguments
 from ustar.data.episodes import Episode, load_dataset
 from ustar.data.px4.actuators import build_mapping
 from ustar.data.px4.convert import ConversionError, convert_dataset, convert_log
@@ -50,7 +51,7 @@ def convert(tmp_path: Path, files: list[Path] | Path, *overrides: str) -> dict:
     c.input = [str(f) for f in files] if isinstance(files, list) else str(files)
     c.root = str(tmp_path / "out")
     c.overwrite = True
-    return convert_dataset(c)
+    return convert_dataset(**arguments(c))
 
 
 def one_log(tmp_path: Path, log: FixtureLog, *overrides: str, name: str = "a.ulg") -> dict:
@@ -385,9 +386,10 @@ def test_existing_dataset_needs_overwrite(tmp_path: Path, cfg: DictConfig,
     one_log(tmp_path, episode_topics(episode, FIXTURE, cfg.mapping))
     c = px4_cfg(f"input={tmp_path / 'a.ulg'}", f"root={tmp_path / 'out'}")
     with pytest.raises(ConversionError, match="overwrite=true"):
-        convert_dataset(c)
+        convert_dataset(**arguments(c))
     with pytest.raises(ConversionError, match="no such file"):
-        convert_dataset(px4_cfg(f"input={tmp_path / 'nope'}", f"root={tmp_path / 'o2'}"))
+        convert_dataset(**arguments(px4_cfg(f"input={tmp_path / 'nope'}",
+                                            f"root={tmp_path / 'o2'}")))
 
 
 def test_command_line(tmp_path: Path, cfg: DictConfig, episode: Episode) -> None:

@@ -11,6 +11,7 @@ from hydra import compose, initialize_config_dir
 from tests.conftest import CONF
 from tests.px4_fixture import FIXTURE
 from ustar.cli.eval import main_eval
+from ustar.cli.px4 import arguments
 from ustar.cli.train import run
 from ustar.data.px4.convert import convert_dataset
 from ustar.data.px4.fixtures import episode_topics, synthetic_episode, write_fixture
@@ -26,7 +27,7 @@ def test_frozen_model_on_converted_px4_logs(cfg, tmp_path: Path) -> None:
         ep = synthetic_episode(FIXTURE["synthetic"], seconds, px4.rate_hz, episode_id=i)
         write_fixture(tmp_path / "logs" / f"flight{i}.ulg",
                       episode_topics(ep, FIXTURE, px4.mapping))
-    manifest = convert_dataset(px4)
+    manifest = convert_dataset(**arguments(px4))
     assert len(manifest["episodes"]) == 2
 
     train = cfg("experiment=E3", f"paths.output_dir={tmp_path / 'run'}")

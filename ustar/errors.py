@@ -9,3 +9,8 @@ from __future__ import annotations
 
 class UserError(ValueError):
     """A problem in what the user gave (config, paths, files); the message says the fix."""
+
+
+class ConfigError(UserError):
+    """A config that cannot run (a value out of range, keys that contradict each other);
+    raised before any data or training work."""

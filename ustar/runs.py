@@ -44,6 +44,8 @@ BEST_CHECKPOINT = Path(CHECKPOINT_DIR) / "best.ckpt"
 #: The checkpoints of a run folder in the order they stand for the run: the final model
 #: (the one the whole stage schedule produced), else the best one-step epoch.
 RUN_CHECKPOINTS = (LAST_CHECKPOINT, BEST_CHECKPOINT)
+#: The checkpoints a user may choose by name (eval.py ``checkpoint=last|best``).
+NAMED_CHECKPOINTS = {"last": LAST_CHECKPOINT, "best": BEST_CHECKPOINT}
 TENSORBOARD_DIR = "tensorboard"
 EVAL_DIR = "eval"
 EVAL_METRICS = Path(EVAL_DIR) / METRICS_FILE
@@ -77,6 +79,49 @@ def checkpoint_file(path: PathLike, what: str) -> Path:
     return p
 
 
+def read_checkpoint(path: PathLike, hint: str = "") -> dict[str, Any]:
+    """A checkpoint's contents, read with ``weights_only=True`` (no pickled code runs).
+
+    Args:
+        path: the ``.ckpt`` file.
+        hint: what to do instead, appended to the error (e.g. another checkpoint to use).
+
+    Raises:
+        RunError: naming the file, if it is missing, truncated, not a checkpoint, or holds
+            more than tensors and plain data.
+    """
+    import pickle
+
+    import torch
+
+    fix = hint or "retrain the run, or give another checkpoint"
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise RunError(f"checkpoint {path}: no such file; {fix}") from None
+    except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as err:
+        # a truncated file, random bytes, or a pickle that needs code to load
+        first = (str(err).strip().splitlines() or [""])[0][:200]
+        raise RunError(f"checkpoint {path} cannot be read (truncated or not a checkpoint: "
+                       f"{type(err).__name__}: {first}); {fix}") from None
+    if not isinstance(ckpt, dict) or not isinstance(ckpt.get("state_dict"), dict):
+        raise RunError(f"checkpoint {path} holds no state_dict; it is not a checkpoint "
+                       f"written by train.py; {fix}")
+    return ckpt
+
+
+def checkpoint_variant(path: PathLike) -> str | None:
+    """The variant (``name``) of the run folder a checkpoint sits in, None if unknown."""
+    folder = Path(path).parent
+    config = (folder.parent if folder.name == CHECKPOINT_DIR else folder) / CONFIG_FILE
+    if not config.is_file():
+        return None
+    try:
+        return _read_config(config)[0]
+    except RunError:
+        return None
+
+
 def is_run_folder(path: PathLike) -> bool:
     """Whether `path` holds a checkpoint of a run (trained or untrained)."""
     return any((Path(path) / n).is_file() for n in RUN_CHECKPOINTS)
@@ -89,29 +134,56 @@ def is_finished(path: PathLike) -> bool:
     return (p / LAST_CHECKPOINT).is_file() and (p / METRICS_FILE).is_file()
 
 
-def load_run(run_dir: PathLike) -> tuple[DictConfig, DynamicsModule, Path]:
-    """A run's resolved config and its final model, loaded with ``weights_only=True``.
+def load_run(run_dir: PathLike, checkpoint: str = "last"
+             ) -> tuple[DictConfig, DynamicsModule, Path]:
+    """A run's resolved config and one of its models, loaded with ``weights_only=True``.
 
     The final model (``last.ckpt``) is the one the whole stage schedule produced (SPEC
-    §3.1); the best one-step epoch may predate the rollout and uncertainty stages.
+    §3.1); the best one-step epoch (``checkpoint="best"``) may predate the rollout and
+    uncertainty stages. The network is built from the checkpoint's stored spec, whose
+    ``_target_`` entries must be allowed (`ustar.utils.build.ALLOWED_TARGETS`).
 
     Raises:
-        RunError: if the folder has no ``config.yaml`` or no checkpoint.
+        RunError: if the folder does not exist, has no ``config.yaml``, or the chosen
+            checkpoint is missing or unreadable (the message names the file).
+        TargetError: the checkpoint names a ``_target_`` that is not allowed.
     """
     from omegaconf import DictConfig, OmegaConf
 
     from ustar.lit.dynamics import DynamicsModule
 
     run_dir = Path(run_dir)
+    where = "run= must be a folder written by `python train.py` (outputs/runs/<name>/<time>/)"
+    if not run_dir.is_dir():
+        raise RunError(f"run={run_dir}: no such folder; {where}")
     config = run_dir / CONFIG_FILE
     if not config.is_file():
-        raise RunError(f"{run_dir}: no {CONFIG_FILE}; run= must be a folder written by "
-                       "`python train.py` (outputs/runs/<name>/<time>/)")
-    ckpt = checkpoint_file(run_dir, "run")
+        raise RunError(f"run={run_dir}: the folder has no {CONFIG_FILE}; {where}")
+    if checkpoint not in NAMED_CHECKPOINTS:
+        raise RunError(f"checkpoint={checkpoint!r}: choose one of {list(NAMED_CHECKPOINTS)}")
+    ckpt = run_dir / NAMED_CHECKPOINTS[checkpoint]
+    others = [n for n, f in NAMED_CHECKPOINTS.items() if n != checkpoint
+              and (run_dir / f).is_file()]
+    hint = (f"evaluate {run_dir / NAMED_CHECKPOINTS[others[0]]} instead with "
+            f"checkpoint={others[0]}, or retrain the run" if others
+            else "give a run folder of a finished training run")
+    if not ckpt.is_file():
+        raise RunError(f"run={run_dir}: the folder has no {ckpt.relative_to(run_dir)}; {hint}")
+    stored = read_checkpoint(ckpt, hint)
+    hparams = stored.get("hyper_parameters")
+    if not isinstance(hparams, dict):
+        raise RunError(f"checkpoint {ckpt} holds no hyper_parameters (the network spec); "
+                       f"{hint}")
+    try:
+        module = DynamicsModule(**hparams)
+        module.load_state_dict(stored["state_dict"])
+    except (TypeError, RuntimeError) as err:  # unknown arguments, weights of another shape
+        first = (str(err).strip().splitlines() or [""])[0][:200]
+        raise RunError(f"checkpoint {ckpt}: its weights do not fit its network spec "
+                       f"({first}); {hint}") from None
+    module.eval()
     cfg = OmegaConf.load(config)
     assert isinstance(cfg, DictConfig)
-    module = DynamicsModule.load_from_checkpoint(ckpt, map_location="cpu", weights_only=True)
-    module.eval()
     return cfg, module, ckpt
 
 
@@ -219,14 +291,14 @@ def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
         Records sorted by (variant, seed, folder); unevaluated ones carry `skipped`.
 
     Raises:
-        FileNotFoundError: if `root` is not a directory.
-        RunError: for an unreadable or incomplete ``config.yaml``, an unreadable
-            ``eval/metrics.json``, or two evaluated runs with the same (variant, seed).
+        RunError: if `root` is not a directory; for an unreadable or incomplete
+            ``config.yaml``, an unreadable ``eval/metrics.json``, or two evaluated runs
+            with the same (variant, seed).
     """
     base = Path(root)
     if not base.is_dir():
-        raise FileNotFoundError(f"aggregate root {base} is not a directory; pass the multirun "
-                                "folder, e.g. aggregate=outputs/multirun/<date>")
+        raise RunError(f"aggregate={base} is not a folder; pass the folder holding "
+                       "evaluated runs, e.g. aggregate=outputs/multirun/<date>")
     records = []
     for here, dirs, files in os.walk(base):
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))

@@ -8,8 +8,10 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from ustar.data.episodes import MANIFEST
+from ustar.errors import ConfigError
 from ustar.runs import EVAL_DIR
-from ustar.utils.build import to_plain
+from ustar.utils.build import allow_target, to_plain
 
 log = logging.getLogger(__name__)
 
@@ -28,8 +30,10 @@ def subsets_of(cfg: DictConfig) -> list[str] | None:
 def main_eval(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``run=`` or aggregate ``aggregate=``; exactly one of them must be given."""
     if (cfg.run is None) == (cfg.aggregate is None):
-        raise ValueError("give exactly one of run=RUN_DIR (evaluate a trained run) or "
-                         "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds)")
+        raise ConfigError("give exactly one of run=RUN_DIR (evaluate a trained run) or "
+                          "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds)")
+    for target in cfg.allow_targets:  # the user's own classes, trusted by name
+        allow_target(str(target))
     if cfg.aggregate is not None:
         from ustar.eval.aggregate import aggregate
 
@@ -42,11 +46,18 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     settings = to_plain(cfg.evaluation)
     subsets = subsets_of(cfg)
     data_root = None if cfg.get("data") is None else str(cfg.data.root)
+    made_by = None if cfg.get("data") is None else cfg.data.get("make")
+    if made_by and not (Path(data_root) / MANIFEST).is_file():
+        raise ConfigError(f"data.root={data_root} holds no dataset (no {MANIFEST}); "
+                          f"make it first: {made_by}")
     out = None
     if cfg.get("subset") is not None or cfg.get("data") is not None:
         # a partial evaluation gets its own folder, so subset sweeps never collide
         out = Path(cfg.run) / EVAL_DIR / ("subset=" + "+".join(subsets or []))
-    metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out)
+    if cfg.checkpoint != "last":  # another model than the run's final one: its own folder
+        out = (out or Path(cfg.run) / EVAL_DIR) / f"checkpoint={cfg.checkpoint}"
+    metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out,
+                           checkpoint=str(cfg.checkpoint))
     where = out or Path(cfg.run) / EVAL_DIR
     print(f"evaluation written to {where} (report.md, metrics.json, figures/)")
     return metrics

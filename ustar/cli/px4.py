@@ -3,25 +3,39 @@
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 import hydra
 from omegaconf import DictConfig
 
+from ustar.cli.app import user_errors
 from ustar.data.generate import CONF_DIR
 from ustar.data.px4.convert import ConversionError, convert_dataset
+from ustar.utils.build import to_plain
+
+
+def arguments(cfg: DictConfig) -> dict[str, Any]:
+    """`convert_dataset`'s arguments from the composed ``px4`` config (plain values)."""
+    settings = to_plain(cfg)
+    inputs, root, overwrite = (settings.pop(k) for k in ("input", "root", "overwrite"))
+    return {"inputs": inputs, "root": root, "settings": settings, "overwrite": bool(overwrite)}
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="px4")
 def main(cfg: DictConfig) -> None:
-    """Convert, print one line per log, and exit non-zero only for bad arguments."""
+    """Convert and print one line per log; exit 2 for bad arguments, or when no log gave an
+    episode (`root` is then left as it was)."""
     command = "python -m ustar.data.px4 " + " ".join(
         [a for a in sys.argv[1:] if not a.startswith("overwrite=")] + ["overwrite=true"])
-    try:
-        manifest = convert_dataset(cfg, command=command)
-    except ConversionError as err:
-        sys.exit(f"error: {err}")
+    with user_errors(f"{cfg.root} is as it was (a conversion is swapped in only when "
+                     "finished); rerun the same command"):
+        manifest = convert_dataset(**arguments(cfg), command=command)
     for src in manifest["sources"]:
         kept = sum(1 for s in src["segments"] if s.get("kept"))
         why = f": {src['reason']}" if src["reason"] else ""
         print(f"{src['file']}: {src['status']}, {kept} segment(s){why}")
+    with user_errors("nothing to resume"):
+        if not manifest["episodes"]:
+            raise ConversionError(f"no log gave an episode (reasons above); nothing written, "
+                                  f"{cfg.root} is as it was")
     print(f"{len(manifest['episodes'])} episodes written to {cfg.root}")

@@ -26,17 +26,13 @@ from ustar.data.episodes import (
     is_from_manifest,
     resolve_generator,
 )
-from ustar.errors import UserError
+from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS
 from ustar.provenance import code_provenance
 from ustar.utils.build import build, to_plain
 
 log = logging.getLogger(__name__)
-
-
-class ConfigError(UserError):
-    """A training config that cannot run; raised before any data or training work."""
 
 
 def checkpoint_file(path: str | Path, what: str) -> Path:
@@ -122,6 +118,41 @@ class Plan:
     resume: Path | None
 
 
+#: Integer keys and their smallest allowed value, checked before the run folder is used.
+#: Seeds are numpy's 32-bit seeds (Lightning's seed_everything refuses larger ones).
+INTEGER_KEYS = {"seed": 0, "data.batch_size": 1, "data.train_stride": 1,
+                "data.eval_stride": 1, "data.num_workers": 0}
+SEED_MAX = 2**32 - 1
+
+
+def check_integers(cfg: DictConfig) -> None:
+    """Every key of `INTEGER_KEYS` holds an integer in range (seeds up to `SEED_MAX`)."""
+    for key, low in INTEGER_KEYS.items():
+        value = OmegaConf.select(cfg, key)
+        high = SEED_MAX if key == "seed" else None
+        if (isinstance(value, bool) or not isinstance(value, int) or value < low
+                or (high is not None and value > high)):
+            allowed = f"{low}..{high}" if high is not None else f">= {low}"
+            raise ConfigError(f"{key}={value}: not an integer {allowed}; "
+                              f"pass e.g. {key}={max(low, 1)}")
+
+
+def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
+    """The checkpoint to resume holds this config's network (not another variant's)."""
+    stored = runs.read_checkpoint(resume).get("hyper_parameters", {}).get("net")
+    wanted = to_plain(cfg.model.net)
+    if stored == wanted:
+        return
+    stored = stored if isinstance(stored, dict) else {}
+    keys = sorted(k for k in {*stored, *wanted} if stored.get(k) != wanted.get(k))
+    theirs = runs.checkpoint_variant(resume)
+    fix = (f"resume it with experiment={theirs}" if theirs
+           else "resume it with the config it was trained with")
+    raise ConfigError(f"ckpt_path={cfg.ckpt_path} is a checkpoint of "
+                      f"{theirs or 'another network'}, but this run is {cfg.name} (model.net "
+                      f"differs in {keys}); {fix}, or train {cfg.name} without ckpt_path")
+
+
 def check_dataset_config(cfg: DictConfig) -> None:
     """Refuse a dataset folder made with another data.generator config before any work,
     and replace ``data.generator=from_manifest`` by the config the folder records, so that
@@ -141,6 +172,7 @@ def check_dataset_config(cfg: DictConfig) -> None:
 
 def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
+    check_integers(cfg)
     check_dataset_config(cfg)
     encoder = cfg.model.net.get("encoder")
     if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
@@ -170,12 +202,14 @@ def validate(cfg: DictConfig) -> Plan:
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
                           "data.generator.episode_s")
     resume = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
+    if resume is not None:
+        check_resume_matches(resume, cfg)
     return Plan(schedule, horizon, init, resume)
 
 
 def load_weights(module: DynamicsModule, path: Path) -> None:
     """Copy a checkpoint's network weights (and its normalisation) into `module`."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt = runs.read_checkpoint(path, "give init_from= another run or checkpoint")
     hint = f"init_from={path}: its network does not match this experiment's"
     try:
         missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)

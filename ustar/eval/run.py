@@ -37,10 +37,14 @@ def _csv(rows: Sequence[dict[str, Any]]) -> str:
 
 def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
                  subsets: Sequence[str] | None = None, data_root: str | None = None,
-                 out_dir: str | Path | None = None) -> dict[str, Any]:
-    """Evaluate a run on `subsets` (default: settings['subsets']) and write its report."""
+                 out_dir: str | Path | None = None, checkpoint: str = "last"
+                 ) -> dict[str, Any]:
+    """Evaluate a run on `subsets` (default: settings['subsets']) and write its report.
+
+    `checkpoint`: ``last`` (the final model) or ``best`` (`ustar.runs.load_run`).
+    """
     run_dir = Path(run_dir)
-    cfg, module, ckpt = load_run(run_dir)
+    cfg, module, ckpt = load_run(run_dir, checkpoint)
     net = module.net
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+import shutil
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
 
 from ustar.data.episodes import (
     FORMAT,
@@ -56,8 +56,10 @@ class LogResult:
 
 
 # -- one log ------------------------------------------------------------------------------
-def convert_log(path: Path, cfg: DictConfig, name: str) -> LogResult:
+def convert_log(path: Path, cfg: Mapping[str, Any], name: str) -> LogResult:
     """Convert one ULog file into segments, recording every decision.
+
+    `cfg` holds the converter settings (conf/px4.yaml as a dict; a DictConfig works too).
 
     Never raises for bad input: a log that cannot be used comes back with
     ``record["status"] == "excluded"`` and the reason.
@@ -73,12 +75,12 @@ def convert_log(path: Path, cfg: DictConfig, name: str) -> LogResult:
         if structure["truncated"]:
             record["issues"].append(f"{path}: last message cut off "
                                     f"({structure['truncated_bytes']} bytes missing): truncated")
-            if cfg.exclude_truncated:
+            if cfg["exclude_truncated"]:
                 raise ConversionError(f"{path}: truncated (exclude_truncated=true)")
-        ulog = read_ulog(path, [cfg.topics[k] for k in cfg.topics])
+        ulog = read_ulog(path, [cfg["topics"][k] for k in cfg["topics"]])
         if ulog.file_corruption:
             record["issues"].append(f"{path}: pyulog detected corruption (bytes skipped)")
-            if cfg.exclude_corrupt:
+            if cfg["exclude_corrupt"]:
                 raise ConversionError(f"{path}: corrupt (pyulog skipped bytes); set "
                                       "exclude_corrupt=false to use what it could read")
         _convert_topics(ulog, cfg, path, result)
@@ -96,15 +98,16 @@ def convert_log(path: Path, cfg: DictConfig, name: str) -> LogResult:
     return result
 
 
-def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -> None:
+def _convert_topics(ulog: Any, cfg: Mapping[str, Any], path: Path, result: LogResult) -> None:
     record = result.record
     chosen, record["instances"] = pick_instances(
-        ulog, cfg.topics, cfg.required, cfg.wind.real_sources, bool(cfg.wind.allow_beta_only),
+        ulog, cfg["topics"], cfg["required"], cfg["wind"]["real_sources"],
+        bool(cfg["wind"]["allow_beta_only"]),
         record["issues"])
     series: dict[str, Series] = {}
     record["counts"] = {}
     for key, d in chosen.items():
-        s = clean_series(d.data, bool(cfg.prefer_timestamp_sample))
+        s = clean_series(d.data, bool(cfg["prefer_timestamp_sample"]))
         if s.t_us.shape[0] < 2:
             raise ConversionError(f"{path}: topic {d.name} has {s.t_us.shape[0]} usable rows")
         series[key] = s
@@ -118,32 +121,32 @@ def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -
     mapping = build_mapping(ulog.initial_parameters, cfg, servo.shape[1], motor.shape[1])
     record["mapping"] = mapping.record()
     changed = sorted({k for _, k, _ in ulog.changed_parameters
-                      if k.startswith(str(cfg.mapping.param_prefix))})
+                      if k.startswith(str(cfg["mapping"]["param_prefix"]))})
     if changed:
         record["issues"].append(f"parameters changed in flight (initial values used): {changed}")
 
-    grid = common_grid([s.t_us for s in series.values()], float(cfg.rate_hz))
+    grid = common_grid([s.t_us for s in series.values()], float(cfg["rate_hz"]))
     if grid is None:
         raise ConversionError(f"{path}: the topics do not overlap in time")
-    at = {k: resample(s.t_us, grid, float(cfg.gap_tolerance_s[k]) * 1e6, k in HELD_TOPICS)
+    at = {k: resample(s.t_us, grid, float(cfg["gap_tolerance_s"][k]) * 1e6, k in HELD_TOPICS)
           for k, s in series.items()}
     sig = on_grid(series, at, grid, servo, motor, mapping.motors,
-                  (str(cfg.wind.field_north), str(cfg.wind.field_east)))
+                  (str(cfg["wind"]["field_north"]), str(cfg["wind"]["field_east"])))
     invalid, breaks = invalid_ticks(series, at, sig, mapping.servo_channels(),
-                                    list(cfg.validity_flags), cfg.reset_counters,
-                                    float(cfg.min_ground_speed_mps))
+                                    list(cfg["validity_flags"]), cfg["reset_counters"],
+                                    float(cfg["min_ground_speed_mps"]))
     bad = np.logical_or.reduce([np.zeros(grid.shape[0], dtype=bool), *invalid.values()])
     record["invalid_samples"] = {k: int(m.sum()) for k, m in invalid.items()}
     record["grid"] = {"start_us": int(grid[0]), "stop_us": int(grid[-1]),
                       "samples": int(grid.shape[0])}
-    min_len = int(np.ceil(float(cfg.min_segment_s) * float(cfg.rate_hz))) + 1
+    min_len = int(np.ceil(float(cfg["min_segment_s"]) * float(cfg["rate_hz"]))) + 1
     channels = ustar_channels(sig, mapping)
     for a, b in runs(~bad, breaks):
         seg: dict[str, Any] = {"start_us": int(grid[a]), "stop_us": int(grid[b - 1]),
                                "samples": b - a}
         if b - a < min_len:
             seg.update(kept=False, reason=f"{b - a} samples < minimum {min_len} "
-                                          f"(min_segment_s={cfg.min_segment_s})")
+                                          f"(min_segment_s={cfg['min_segment_s']})")
             record["segments"].append(seg)
             continue
         params = {
@@ -152,9 +155,9 @@ def _convert_topics(ulog: Any, cfg: DictConfig, path: Path, result: LogResult) -
             "instances": {k: v["used"] for k, v in record["instances"].items()},
             "wind_source": record["instances"]["wind"]["sources"][
                 record["instances"]["wind"]["used"]],
-            "mapping_source": mapping.source, "position": str(cfg.position),
+            "mapping_source": mapping.source, "position": str(cfg["position"]),
         }
-        segment = cut_segment(channels, a, b, str(cfg.position), params)
+        segment = cut_segment(channels, a, b, str(cfg["position"]), params)
         seg.update(kept=True, reason=None)
         record["segments"].append(seg)
         result.segments.append(segment)
@@ -185,32 +188,93 @@ def find_logs(inputs: str | Sequence[str]) -> list[tuple[str, Path]]:
     return sorted(found, key=lambda x: (x[0], str(x[1])))
 
 
-def convert_dataset(cfg: DictConfig, command: str | None = None) -> dict[str, Any]:
+def _check_root(root: Path, overwrite: bool) -> None:
+    """Refuse a `root` we could damage: a file, a non-empty folder that is not a PX4
+    conversion of ours, or one of ours (without `overwrite`) or holding files of others."""
+    if root.exists() and not root.is_dir():
+        raise ConversionError(f"root={root} is a file; give a new or empty folder")
+    if not root.is_dir() or not any(root.iterdir()):
+        return
+    manifest = root / MANIFEST
+    try:
+        old = json.loads(manifest.read_text()) if manifest.is_file() else None
+    except (OSError, ValueError):
+        old = None
+    if not isinstance(old, dict) or old.get("kind") != "px4":
+        raise ConversionError(f"root={root} is not empty and holds no PX4 conversion (no "
+                              f"{MANIFEST} of kind px4); choose a new or empty folder")
+    if not overwrite:
+        raise ConversionError(f"root={root} already holds a dataset; choose another root "
+                              "or pass overwrite=true")
+    ours = {manifest} | {root / str(e.get("file")) for e in old.get("episodes", [])}
+    others = sorted(str(f.relative_to(root)) for f in root.rglob("*")
+                    if f.is_file() and f not in ours)
+    if others:
+        raise ConversionError(f"root={root} holds files the conversion did not write "
+                              f"({others[:3]}{' ...' if len(others) > 3 else ''}); move "
+                              "them out first (overwrite=true replaces the whole folder)")
+
+
+def _swap_in(new: Path, root: Path) -> None:
+    """Replace `root` (absent, empty or an old conversion) by the finished folder `new`."""
+    old = root.with_name(f".{root.name}.px4-old")
+    if old.exists():
+        shutil.rmtree(old)
+    if root.exists():
+        root.rename(old)
+    new.rename(root)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def convert_dataset(inputs: str | Sequence[str], root: str | os.PathLike[str],
+                    settings: Mapping[str, Any], overwrite: bool = False,
+                    command: str | None = None) -> dict[str, Any]:
     """Convert logs into a ustar dataset folder and return its manifest.
 
+    The conversion is written into a temporary folder beside `root` and swapped in only
+    when it succeeded with at least one episode, so a failed or empty conversion leaves
+    `root` as it was (the manifest returned then says why each log was excluded).
+
     Args:
-        cfg: the composed ``px4`` config (``input``, ``root`` and the rest).
+        inputs: a folder (searched recursively for ``*.ulg``), a file, or a list of either.
+        root: the dataset folder to write: new, empty, or an earlier conversion.
+        settings: the converter settings, conf/px4.yaml's keys other than ``input``,
+            ``root`` and ``overwrite`` (plain values; ``subset`` first, as there).
+        overwrite: replace an earlier conversion in `root`.
         command: the command line recorded as the manifest's ``regenerate`` hint.
 
     Raises:
-        ConversionError: bad ``input``/``root``, or an existing dataset without
-            ``overwrite=true``. Bad logs never raise: they are excluded with a reason.
+        ConversionError: bad `inputs`/`root`, or a `root` that is not an earlier
+            conversion (or is one, without `overwrite`). Bad logs never raise: they are
+            excluded with a reason.
     """
-    root = Path(str(cfg.root))
-    logs = find_logs(cfg.input if isinstance(cfg.input, str)
-                     else list(OmegaConf.to_container(cfg.input)))  # type: ignore[arg-type]
-    old = root / MANIFEST
-    if old.exists():
-        if not cfg.overwrite:
-            raise ConversionError(f"root={root} already holds a dataset; choose another root "
-                                  "or pass overwrite=true")
-        for entry in json.loads(old.read_text()).get("episodes", []):
-            (root / entry["file"]).unlink(missing_ok=True)
-    subset = str(cfg.subset)
+    root = Path(root)
+    logs = find_logs(inputs)
+    _check_root(root, overwrite)
+    subset = str(settings["subset"])
+    work = root.with_name(f".{root.name}.px4-tmp")
+    if work.exists():  # left by an interrupted conversion
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    try:
+        manifest = _convert_into(work, logs, root, inputs, settings, subset, overwrite, command)
+        if manifest["episodes"]:
+            _swap_in(work, root)
+    finally:
+        if work.exists():
+            shutil.rmtree(work)
+    return manifest
+
+
+def _convert_into(work: Path, logs: list[tuple[str, Path]], root: Path,
+                  inputs: str | Sequence[str], settings: Mapping[str, Any], subset: str,
+                  overwrite: bool, command: str | None) -> dict[str, Any]:
+    """Convert every log into the folder `work`; the manifest names `root`."""
     sources: list[dict[str, Any]] = []
     episodes: list[dict[str, Any]] = []
     for name, path in logs:
-        res = convert_log(path, cfg, name)
+        res = convert_log(path, settings, name)
         for seg_meta, seg in zip([s for s in res.record["segments"] if s["kept"]], res.segments):
             eid = len(episodes)
             ep = Episode(id=eid, subset=subset, t=seg.t, states=seg.states,
@@ -219,18 +283,19 @@ def convert_dataset(cfg: DictConfig, command: str | None = None) -> dict[str, An
             ep.extra = {o: seg.states[:, i] for i, o in enumerate(OBS_NAMES)}
             ep.extra["obs_available"] = np.ones(seg.t.shape[0])
             rel = episode_file(subset, eid)
-            digest = write_episode(root / rel, ep)
+            digest = write_episode(work / rel, ep)
             seg_meta["episode_id"] = eid
             episodes.append({"id": eid, "subset": subset, "file": rel, "sha256": digest,
                              "params": seg.params})
         sources.append(res.record)
-    conf = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(conf, dict)
+    # the settings as conf/px4.yaml lays them out (input, root, subset, overwrite, ...)
+    conf = json.loads(json.dumps({"input": inputs, "root": str(root), "subset": subset,
+                                  "overwrite": overwrite, **settings}))
     manifest = {
         "format": FORMAT, "kind": "px4", "subsets": [subset], "sources": sources,
         "episodes": episodes, "config": conf,
-        "regenerate": command or f"python -m ustar.data.px4 input={cfg.input} root={root} "
+        "regenerate": command or f"python -m ustar.data.px4 input={inputs} root={root} "
                                  "overwrite=true",
     }
-    atomic_write_json(root / MANIFEST, manifest)
+    atomic_write_json(work / MANIFEST, manifest)
     return manifest

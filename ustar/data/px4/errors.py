@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ustar.errors import UserError
 
-class ConversionError(RuntimeError):
+
+class ConversionError(UserError):
     """A log cannot be converted; the message names the file, what is wrong and the fix."""

@@ -1,0 +1,75 @@
+"""What every entry point shares: how a user's mistake and a Ctrl-C are reported.
+
+Every Hydra app runs its work inside `user_errors`: a `ustar.errors.UserError` (ConfigError,
+RunError, DatasetError, ConversionError, ...) prints as one line ``error: <message>`` on
+stderr and exits with status 2; Ctrl-C prints one line saying how the work resumes and exits
+with 130 (128 + SIGINT). ``HYDRA_FULL_ERROR=1`` lets both through, so Hydra prints the trace.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from ustar.errors import UserError
+
+#: Exit status for a user error (bad config, path or file).
+USER_ERROR_STATUS = 2
+#: Exit status after Ctrl-C (the shell's 128 + SIGINT).
+INTERRUPTED_STATUS = 130
+#: What Hydra writes into a job's folder before the app runs: its config copies and the log.
+HYDRA_DIR = ".hydra"
+
+
+def hydra_output_dir() -> Path:
+    """The folder Hydra made for this job (``hydra.runtime.output_dir``)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def discard_if_untouched(folder: Path) -> None:
+    """Remove `folder` if it holds only what Hydra wrote there (``.hydra/``, ``*.log``).
+
+    A config refused before any work then leaves no junk run folder behind; a folder that
+    holds anything of ours (``config.yaml``, checkpoints) or of the user's stays.
+    """
+    if not folder.is_dir():
+        return
+    entries = list(folder.iterdir())
+    if all(p.name == HYDRA_DIR or (p.is_file() and p.suffix == ".log") for p in entries):
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def user_errors(resumes: str, also: tuple[type[Exception], ...] = (),
+                discard: Path | None = None) -> Iterator[None]:
+    """Run an entry point's work, reporting user errors and Ctrl-C as one line each.
+
+    Args:
+        resumes: how interrupted work continues, for the Ctrl-C line
+            (``"rerun the same command: finished episodes are kept"``).
+        also: further exception types that are the user's at this entry point (the
+            generator's ValueErrors name a config key and its allowed range).
+        discard: the job's folder, removed on a user error if Hydra alone wrote into it
+            (`discard_if_untouched`).
+    """
+    full_trace = os.environ.get("HYDRA_FULL_ERROR") == "1"
+    try:
+        yield
+    except (UserError, *also) as err:
+        if discard is not None:
+            discard_if_untouched(discard)
+        if full_trace:
+            raise
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(USER_ERROR_STATUS)
+    except KeyboardInterrupt:
+        if full_trace:
+            raise
+        print(f"interrupted; {resumes}", file=sys.stderr)
+        sys.exit(INTERRUPTED_STATUS)
