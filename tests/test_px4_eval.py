@@ -40,7 +40,7 @@ def test_frozen_model_on_converted_px4_logs(cfg, tmp_path: Path) -> None:
                                         "evaluation.cost.repeats=2",
                                         "paths.output_dir=unused"])
     metrics = main_eval(ev)
-    saved = json.loads((tmp_path / "run/eval/subset=px4/metrics.json").read_text())
+    saved = json.loads((tmp_path / "run/eval_px4/metrics.json").read_text())
     assert saved["px4/one_step_rmse"] == metrics["px4/one_step_rmse"] > 0
     for key in ("rmse_velocity_mps", "rmse_rates_radps", "rmse_attitude_rad",
                 "rmse_position_m", "rollout_pos_rmse_m", "rollout_rmse@0.5s",
@@ -51,6 +51,6 @@ def test_frozen_model_on_converted_px4_logs(cfg, tmp_path: Path) -> None:
     stats_after = torch.load(tmp_path / "run/checkpoints/best.ckpt",
                              weights_only=True)["state_dict"]["net.norm.state_std"]
     torch.testing.assert_close(stats_before, stats_after)
-    horizons = (tmp_path / "run/eval/subset=px4/horizons.csv").read_text().splitlines()
+    horizons = (tmp_path / "run/eval_px4/horizons.csv").read_text().splitlines()
     # unequal episode lengths (12 s, 9 s): the horizon table runs to the longer rollout
     assert len(horizons) - 1 == round(12.0 / 0.02) + 1 - 50

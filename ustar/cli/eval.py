@@ -10,7 +10,6 @@ from omegaconf import DictConfig
 
 from ustar.data.episodes import MANIFEST
 from ustar.errors import ConfigError
-from ustar.runs import EVAL_DIR
 from ustar.utils.build import allow_target, to_plain
 
 log = logging.getLogger(__name__)
@@ -41,7 +40,7 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
         log.info("summary written: %s", result["files"])
         print(f"summary: {result['files']['md']}")
         return result
-    from ustar.eval.run import evaluate_run
+    from ustar.eval.run import evaluate_run, evaluation_dir
 
     settings = to_plain(cfg.evaluation)
     subsets = subsets_of(cfg)
@@ -50,14 +49,12 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     if made_by and not (Path(data_root) / MANIFEST).is_file():
         raise ConfigError(f"data.root={data_root} holds no dataset (no {MANIFEST}); "
                           f"make it first: {made_by}")
-    out = None
-    if cfg.get("subset") is not None or cfg.get("data") is not None:
-        # a partial evaluation gets its own folder, so subset sweeps never collide
-        out = Path(cfg.run) / EVAL_DIR / ("subset=" + "+".join(subsets or []))
+    # a partial evaluation gets its own folder, so subset sweeps never collide; another
+    # dataset gets RUN_DIR/eval_<its folder name>/, never taken for the run's own results
+    out = evaluation_dir(cfg.run, data_root, subsets if cfg.get("subset") is not None else None)
     if cfg.checkpoint != "last":  # another model than the run's final one: its own folder
-        out = (out or Path(cfg.run) / EVAL_DIR) / f"checkpoint={cfg.checkpoint}"
+        out = out / f"checkpoint={cfg.checkpoint}"
     metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out,
                            checkpoint=str(cfg.checkpoint))
-    where = out or Path(cfg.run) / EVAL_DIR
-    print(f"evaluation written to {where} (report.md, metrics.json, figures/)")
+    print(f"evaluation written to {out} (report.md, metrics.json, figures/)")
     return metrics

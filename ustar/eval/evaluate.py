@@ -19,13 +19,23 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ustar.channels import UNCERTAINTY_GROUPS
 from ustar.data.episodes import Episode
 from ustar.data.windows import WindowDataset
+from ustar.eval.calibration import OneStepCalibration
 from ustar.eval.maneuver import maneuver_score, segments
 from ustar.eval.stats import spearman
 from ustar.metrics import regression_metrics, z_scored
+from ustar.metrics.collection import coverage_key
 from ustar.metrics.derivatives import state_derivatives
-from ustar.metrics.functional import coverage_curve, nominal_levels
+from ustar.metrics.functional import (
+    calibration_error,
+    coverage_curve,
+    gaussian_nll,
+    mpiw,
+    nominal_levels,
+    picp,
+)
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
 from ustar.types import (
@@ -72,6 +82,9 @@ class SubsetResult:
     segment_rows: list[dict[str, Any]]
     episodes: list[EpisodeResult]
     coverage: tuple[np.ndarray, np.ndarray] | None = None
+    #: observed coverage per uncertainty group at the nominal levels of `coverage`:
+    #: ``{"raw": {group: (L,)}, "calibrated": {group: (L,)}}`` ("calibrated" only if fitted)
+    reliability: dict[str, dict[str, np.ndarray]] | None = None
 
 
 def _nan_rmse(err: np.ndarray, axis: Any = None) -> np.ndarray:
@@ -153,14 +166,19 @@ def _group_rmse(err: np.ndarray, prefix: str) -> dict[str, float]:
 
 
 def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
-                    history: int, settings: dict[str, Any]) -> SubsetResult:
-    """All metrics of one subset; see the module docstring. Keys start with ``<name>/``."""
+                    history: int, settings: dict[str, Any],
+                    calibration: OneStepCalibration | None = None) -> SubsetResult:
+    """All metrics of one subset; see the module docstring. Keys start with ``<name>/``.
+
+    `calibration` (fitted on val, `ustar.eval.calibration`) adds the calibrated one-step
+    uncertainty keys (``..._cal``)."""
     net.eval()
     norm = net.norm.statistics()
     state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
     p = f"{name}/"
     pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]))
-    m, coverage = one_step_metrics(pred, state_mean, state_std, settings["uncertainty"], p)
+    m, coverage, reliability = one_step_metrics(pred, state_mean, state_std,
+                                                settings["uncertainty"], p, calibration)
     split = _split_by_episode(pred, episodes, history)
     m.update(derivative_metrics(split["mean"], split["target"], net.dt, p))
     rolls = rollout_episodes(net, episodes, history)
@@ -179,14 +197,17 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     m.update(maneuver_metrics(segment_rows, settings["maneuver"]["fast_states"], p))
     if "gate" in pred:  # gated models
         m.update(gate_statistics(pred, net.dt, p))
-    return SubsetResult(m, horizons, segment_rows, results, coverage)
+    return SubsetResult(m, horizons, segment_rows, results, coverage, reliability)
 
 
 def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
-                     state_std: np.ndarray, unc: dict[str, Any], p: str
-                     ) -> tuple[dict[str, float], tuple[np.ndarray, np.ndarray] | None]:
-    """One-step metrics of every window (z-scored and grouped RMSE, uncertainty), and the
-    reliability curve (nominal, observed) of probabilistic models."""
+                     state_std: np.ndarray, unc: dict[str, Any], p: str,
+                     calibration: OneStepCalibration | None = None
+                     ) -> tuple[dict[str, float], tuple[np.ndarray, np.ndarray] | None,
+                                dict[str, dict[str, np.ndarray]] | None]:
+    """One-step metrics of every window (z-scored and grouped RMSE, uncertainty), the
+    reliability curve (nominal, observed) of probabilistic models, and their per-group
+    curves raw and calibrated (`group_uncertainty`)."""
     m: dict[str, float] = {}
     levels = nominal_levels(**unc["calibration_levels"])
     metrics = regression_metrics(p, "std" in pred, picp_coverages=unc["picp_coverages"],
@@ -198,7 +219,7 @@ def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
     for k, v in metrics.compute().items():
         m[k.replace(f"{p}rmse", f"{p}one_step_rmse")] = float(v)
     m.update(_group_rmse(pred["mean"] - pred["target"], p))
-    coverage = None
+    coverage = reliability = None
     if z_std is not None:
         nominal, observed = coverage_curve(z_mean, z_std, z_target, levels)
         coverage = (nominal.numpy(), observed.numpy())
@@ -207,7 +228,56 @@ def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
         width = 2 * zc * pred["std"]
         for g, idx in STATE_GROUPS.items():
             m[f"{p}mpiw95_{g}"] = float(width[:, list(idx)].mean())
-    return m, coverage
+        group_m, reliability = group_uncertainty(pred, (z_mean, z_std, z_target), unc, levels,
+                                                 p, calibration)
+        m.update(group_m)
+    return m, coverage, reliability
+
+
+def group_uncertainty(pred: dict[str, np.ndarray], z: tuple[Tensor, Tensor, Tensor],
+                      unc: dict[str, Any], levels: Sequence[float], p: str,
+                      calibration: OneStepCalibration | None
+                      ) -> tuple[dict[str, float], dict[str, dict[str, np.ndarray]]]:
+    """Uncertainty metrics per group (`UNCERTAINTY_GROUPS`), raw and calibrated (SPEC §6).
+
+    Keys, each raw and with ``_cal`` (the calibrated sigma of `calibration`; the pooled raw
+    keys come from the metric collection): ``picp<c>`` per `picp_coverages`, ``mpiw<c>``
+    [norm.], ``calibration_error`` and ``nll``, pooled (normalised NLL) and per group as
+    ``<key>/<group>`` (NLL per group in physical units: log densities of m/s, rad/s, rad,
+    m). Returns them and the per-group reliability curves at `levels`.
+    """
+    z_mean, z_std, z_target = z
+    phys = tuple(torch.from_numpy(pred[k]) for k in ("mean", "std", "target"))
+    width_level = float(unc["mpiw_coverage"])
+    m: dict[str, float] = {}
+    curves: dict[str, dict[str, np.ndarray]] = {}
+    variants = [("", None), *([("_cal", calibration)] if calibration is not None else [])]
+    for suffix, cal in variants:
+        def factor(level: float, idx: slice, cal: OneStepCalibration | None = cal
+                   ) -> Tensor | float:
+            """Multiplier of the raw sigma at `level` for the states `idx` (1: raw)."""
+            return 1.0 if cal is None else torch.from_numpy(cal.factor(level)[idx])
+
+        curves["raw" if cal is None else "calibrated"] = curve = {}
+        for g, idx in [("", slice(None)), *UNCERTAINTY_GROUPS.items()]:
+            if cal is None and not g:
+                continue  # the raw pooled keys: the metric collection's, unchanged
+            key = f"/{g}" if g else ""
+            zm, zs, zt = z_mean[:, idx], z_std[:, idx], z_target[:, idx]
+            for c in unc["picp_coverages"]:
+                m[f"{p}picp{coverage_key(c)}{suffix}{key}"] = float(
+                    picp(zm, zs * factor(c, idx), zt, c))
+            m[f"{p}mpiw{coverage_key(width_level)}{suffix}{key}"] = float(
+                mpiw(zs * factor(width_level, idx), width_level))
+            f = None if cal is None else torch.from_numpy(cal.factors(levels)[:, idx])
+            m[f"{p}calibration_error{suffix}{key}"] = float(
+                calibration_error(zm, zs, zt, levels, factors=f))
+            nll_args = (zm, zs, zt) if not g else tuple(a[:, idx] for a in phys)
+            m[f"{p}nll{suffix}{key}"] = float(gaussian_nll(
+                nll_args[0], nll_args[1] * factor(width_level, idx), nll_args[2]))
+            if g:
+                curve[g] = coverage_curve(zm, zs, zt, levels, factors=f)[1].numpy()
+    return m, curves
 
 
 def _split_by_episode(pred: dict[str, np.ndarray], episodes: Sequence[Episode],

@@ -32,6 +32,7 @@ __all__ = [
     "plot_maneuver_segment",
     "plot_one_step_intervals",
     "plot_reliability",
+    "plot_reliability_groups",
     "plot_seed_intervals",
     "plot_states",
     "plot_trajectory",
@@ -358,6 +359,49 @@ def plot_reliability(path: PathLike, nominal: np.ndarray,
     ax.set_ylabel("observed coverage [-]")
     ax.legend(fontsize=8)
     ax.set_title(title)
+    save_figure(fig, path)
+    return fig
+
+
+def plot_reliability_groups(path: PathLike, nominal: np.ndarray,
+                            curves: Mapping[str, Mapping[str, np.ndarray]],
+                            title: str = "Reliability per group") -> Figure:
+    """Reliability diagrams per state group (one panel each), raw and calibrated intervals.
+
+    Args:
+        nominal: (L,) nominal levels.
+        curves: ``{intervals: {group: observed (L,)}}``, e.g. ``{"raw": ...,
+            "calibrated": ...}``; every entry names the same groups. Each panel's title
+            gives the observed coverage at the highest nominal level per curve.
+    """
+    c = _arr(nominal, "nominal", 1)
+    if not curves:
+        raise ValueError("plot_reliability_groups needs at least one set of curves")
+    groups = list(next(iter(curves.values())))
+    if not groups or any(list(g) != groups for g in curves.values()):
+        raise ValueError(f"every set of curves must name the same groups, got "
+                         f"{ {k: list(v) for k, v in curves.items()} }")
+    fig = Figure(figsize=(3.0 * len(groups), 3.6), layout="constrained")
+    axes = fig.subplots(1, len(groups), squeeze=False, sharey=True).ravel()
+    for ax, g in zip(axes, groups):
+        ax.plot([0, 1], [0, 1], color="grey", lw=1.0, ls="--", label="ideal")
+        top = []
+        for (kind, by_group), style in zip(curves.items(), ("o-", "s--", "^:")):
+            a = _arr(by_group[g], f"curves[{kind!r}][{g!r}]", 1)
+            if a.shape != c.shape:
+                raise ValueError(f"curves[{kind!r}][{g!r}] has {a.size} values for "
+                                 f"{c.size} levels")
+            ax.plot(c, a, style, ms=3, lw=1.0, label=kind)
+            top.append(f"{kind} {a[-1]:.3f}")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.set_aspect("equal")
+        ax.set_xlabel("nominal coverage [-]")
+        ax.set_title(f"{g}\n@{c[-1]:g}: " + ", ".join(top), fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("observed coverage [-]")
+    _legend(fig, axes)
+    fig.suptitle(title)
     save_figure(fig, path)
     return fig
 

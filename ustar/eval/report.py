@@ -10,7 +10,13 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from ustar.channels import DYNAMIC, POSITION_SLICE, STATE_GROUPS, STATE_NAMES
+from ustar.channels import (
+    DYNAMIC,
+    POSITION_SLICE,
+    STATE_GROUPS,
+    STATE_NAMES,
+    UNCERTAINTY_GROUPS,
+)
 from ustar.eval import figures
 from ustar.eval.evaluate import SubsetResult
 from ustar.metrics.functional import gaussian_z
@@ -83,6 +89,11 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
             nominal, observed = wind.coverage
             save(figures.plot_reliability, "fig11_reliability_ood_wind.png", nominal,
                  {"ood_wind": observed})
+    for s, res in results.items():  # per group, raw and calibrated (SPEC §6)
+        if res.coverage is not None and res.reliability:
+            save(figures.plot_reliability_groups, f"fig11_reliability_groups_{s}.png",
+                 res.coverage[0], res.reliability,
+                 title=f"One-step reliability per group, {s}")
     grouped = {s: {g: res.metrics[f"{s}/rmse_{g}"] for g in STATE_GROUPS}
                for s, res in results.items()}
     save(figures.plot_grouped_rmse, "fig05_grouped_rmse.png", grouped, controls=controls)
@@ -166,7 +177,15 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
                 "| subset | " + " | ".join(h for h, _, _ in columns) + " |",
                 "|---|" + "---|" * len(columns), *rows, *(["", note] if note else [])]
 
+    dataset = []
+    if "data/root" in metrics:
+        dataset = [f"Dataset: `{metrics['data/root']}` (manifest seed "
+                   f"{metrics.get('data/seed', '?')})", ""]
+        if not metrics.get("data/own_dataset", True):
+            dataset[0] += (f"; **not the run's own dataset** (trained on `{cfg.data.root}`): "
+                           "these are not the run's test results")
     lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`", "",
+             *dataset,
              f"Units in brackets: [norm.] = divided by the training state std (SPEC §4), "
              f"[-] = dimensionless. Real values have {digits} significant digits."]
     ref = subsets[0]
@@ -200,6 +219,30 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
             ("NLL per element [nat]", "nll", False), ("PICP90 [-]", "picp90", False),
             ("PICP95 [-]", "picp95", False), ("MPIW95 [norm.]", "mpiw95", False),
             ("calibration error [-]", "calibration_error", False)])
+    if any(k.endswith("/picp95_cal") for k in metrics):
+        factors = ", ".join(f"{n} {format_column([value(f'calibration/factor/{n}')], 3)[0]}"
+                            for n in STATE_NAMES)
+        lines += subset_table("One-step uncertainty, calibrated (Table 8, calibrated half)", [
+            ("NLL per element [nat]", "nll_cal", False), ("PICP90 [-]", "picp90_cal", False),
+            ("PICP95 [-]", "picp95_cal", False), ("MPIW95 [norm.]", "mpiw95_cal", False),
+            ("calibration error [-]", "calibration_error_cal", False)],
+            intro=f"Sigma calibrated post hoc, method `{metrics.get('calibration/method')}`, "
+                  f"fitted on {metrics.get('calibration/fitted_on')} (never on test or OOD; "
+                  "docs/uncertainty.md). Factor of the 95 % sigma per state: "
+                  f"{factors}.")
+        lines += subset_table("Dynamic states u, v, w, p, q, r: raw and calibrated", [
+            ("PICP95 raw [-]", "picp95/dynamic", False),
+            ("PICP95 cal. [-]", "picp95_cal/dynamic", False),
+            ("MPIW95 raw [norm.]", "mpiw95/dynamic", False),
+            ("MPIW95 cal. [norm.]", "mpiw95_cal/dynamic", False),
+            ("cal. error raw [-]", "calibration_error/dynamic", False),
+            ("cal. error cal. [-]", "calibration_error_cal/dynamic", False),
+            ("NLL raw [nat]", "nll/dynamic", False), ("NLL cal. [nat]", "nll_cal/dynamic", False)],
+            intro="The headline group: the kinematic states are reconstructed from these.",
+            note="NLL per group in physical units (per element, densities of m/s and rad/s).")
+        lines += subset_table("PICP95 per group, raw and calibrated", [
+            (f"{g} {kind} [-]", f"picp95{suffix}/{g}", False)
+            for g in UNCERTAINTY_GROUPS for kind, suffix in (("raw", ""), ("cal.", "_cal"))])
     lines += subset_table("High-maneuver segments", [
         ("segments", "maneuver_segments", True), ("samples", "maneuver_samples", True),
         ("duration [s]", "maneuver_seconds", False),

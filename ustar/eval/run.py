@@ -3,6 +3,11 @@
 Writes into ``RUN_DIR/eval/``: ``metrics.json`` (flat keys), ``per_episode.csv``,
 ``horizons.csv``, ``segments.csv``, ``calibration.csv`` (probabilistic models), the figures
 of SPEC §4.1 that apply (PNG, also logged to the run's TensorBoard) and ``report.md``.
+On a dataset other than the run's own (``data.root=OTHER``) the same files go to
+``RUN_DIR/eval_<dataset folder name>/`` instead (`evaluation_dir`), so they are never taken
+for the run's test results. A probabilistic run's one-step calibration
+(``RUN_DIR/calibration.json``, `ustar.eval.calibration`) is fitted on the val episodes of
+its own dataset when it has none, and applied on every subset.
 """
 
 from __future__ import annotations
@@ -15,11 +20,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ustar.channels import STATE_NAMES
 from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset
+from ustar.eval.calibration import check_settings, ensure_one_step
 from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.provenance import code_provenance
-from ustar.runs import EVAL_DIR, load_run
+from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run
 
 log = logging.getLogger(__name__)
 
@@ -35,30 +42,71 @@ def _csv(rows: Sequence[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def _same_path(a: str | Path, b: str | Path) -> bool:
+    return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
+
+
+def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
+                   subsets: Sequence[str] | None = None) -> Path:
+    """Where an evaluation of `run_dir` writes.
+
+    ``RUN_DIR/eval/`` on the run's own dataset; ``RUN_DIR/eval_<dataset folder name>/``
+    on any other (`data_root` not the run's ``data.root``); with `subsets` (a partial
+    evaluation) the subfolder ``subset=<names joined by +>/`` of either.
+    """
+    run_dir = Path(run_dir)
+    base = run_dir / EVAL_DIR
+    if data_root is not None:
+        import yaml
+
+        config = run_dir / CONFIG_FILE  # a folder without one is refused by load_run
+        own = (yaml.safe_load(config.read_text()) or {}).get("data", {}) \
+            if config.is_file() else {}
+        if not _same_path(data_root, own.get("root", "")):
+            base = run_dir / f"{EVAL_DIR}_{Path(data_root).expanduser().resolve().name}"
+    return base / ("subset=" + "+".join(subsets)) if subsets else base
+
+
 def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
                  subsets: Sequence[str] | None = None, data_root: str | None = None,
                  out_dir: str | Path | None = None, checkpoint: str = "last"
                  ) -> dict[str, Any]:
     """Evaluate a run on `subsets` (default: settings['subsets']) and write its report.
 
-    `checkpoint`: ``last`` (the final model) or ``best`` (`ustar.runs.load_run`).
+    `data_root`: another dataset of the same schema (default: the run's own); `out_dir`:
+    default `evaluation_dir` (``RUN_DIR/eval/``); `checkpoint`: ``last`` (the final
+    model) or ``best`` (`ustar.runs.load_run`).
     """
     run_dir = Path(run_dir)
+    check_settings(settings)
     cfg, module, ckpt = load_run(run_dir, checkpoint)
     net = module.net
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
     history = int(cfg.data.history)
-    out = Path(out_dir) if out_dir is not None else run_dir / EVAL_DIR
+    out = Path(out_dir) if out_dir is not None else evaluation_dir(run_dir, data_root)
     (out / "figures").mkdir(parents=True, exist_ok=True)
+    own = _same_path(root, cfg.data.root)
     metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
                                "run/checkpoint": str(ckpt), "data/root": str(root),
-                               **code_provenance()}
+                               "data/seed": dataset.manifest.get("seed"),
+                               "data/own_dataset": own, **code_provenance()}
+    cal = ensure_one_step(run_dir, cfg, net, ckpt, settings)
+    one_step = None if cal is None else cal.one_step
+    if cal is not None and one_step is not None:
+        metrics["calibration/method"] = one_step.method
+        fit = cal.fitted_on
+        metrics["calibration/fitted_on"] = (f"{fit.subset} episodes {fit.episodes} of "
+                                            f"{fit.data_root}")
+        level = float(settings["uncertainty"]["mpiw_coverage"])
+        metrics.update({f"calibration/factor/{n}": float(f) for n, f in
+                        zip(STATE_NAMES, one_step.factor(level))})
     results: dict[str, SubsetResult] = {}
     for s in wanted:
         log.info("evaluating %s on %s", cfg.name, s)
-        results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings)
+        results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
+                                     calibration=one_step)
         metrics.update(results[s].metrics)
     lam = net.physics_coefficient
     if lam is not None:
@@ -78,6 +126,12 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
                 for s, r in results.items() if r.coverage is not None
                 for n, o in zip(*r.coverage)]
         atomic_write_text(out / "calibration.csv", _csv(rows))
+        rows = [{"subset": s, "group": g, "intervals": kind, "nominal": float(n),
+                 "observed": float(o)}
+                for s, r in results.items() if r.coverage is not None and r.reliability
+                for kind, groups in r.reliability.items() for g, obs in groups.items()
+                for n, o in zip(r.coverage[0], obs)]
+        atomic_write_text(out / "reliability_groups.csv", _csv(rows))
     paths: list[Path] = []
     if settings["figures"]["enabled"]:
         paths = write_figures(results, net, settings, out / "figures")

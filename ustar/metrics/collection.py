@@ -14,7 +14,7 @@ from ustar.metrics.regression import RMSE
 from ustar.types import STATE_DIM
 
 
-def _coverage_key(coverage: float) -> str:
+def coverage_key(coverage: float) -> str:
     """0.95 -> "95", 0.9 -> "90", 0.975 -> "97.5" (log keys ``picp95``, ``mpiw95``)."""
     pct = round(100.0 * coverage, 6)
     return str(int(pct)) if pct == int(pct) else f"{pct:g}"
@@ -63,8 +63,8 @@ def regression_metrics(
     if probabilistic:
         metrics["nll"] = GaussianNLL(validate_args=validate_args)
         for c in picp_coverages:
-            metrics[f"picp{_coverage_key(c)}"] = PICP(c, validate_args=validate_args)
-        metrics[f"mpiw{_coverage_key(mpiw_coverage)}"] = MPIW(
+            metrics[f"picp{coverage_key(c)}"] = PICP(c, validate_args=validate_args)
+        metrics[f"mpiw{coverage_key(mpiw_coverage)}"] = MPIW(
             mpiw_coverage, num_channels=num_channels, validate_args=validate_args)
         if calibration_levels is not None:
             metrics["calibration_error"] = CalibrationError(

@@ -210,13 +210,19 @@ def _coverage_update(preds: Tensor, std: Tensor, target: Tensor, zs: Tensor,
     """Targets covered at each nominal level (long, (L,)) and the number of targets (long).
 
     Args:
-        zs: (L,) half-widths ``z`` of the central intervals, one per nominal level.
+        zs: (L,) half-widths ``z`` of the central intervals, one per nominal level, in
+            units of `std`; or (L, C), one per level and channel (a calibrated interval).
     """
     _check_same_shape(preds, std, target)
     if validate:
         _check_std(std)
     # |y - μ| / σ once; then one comparison per level keeps memory at O(N), not O(N·L).
-    a = ((target.double() - preds.double()).abs() / std.double()).flatten()
+    a = (target.double() - preds.double()).abs() / std.double()
+    if zs.dim() == 2:
+        a = a.reshape(-1, a.shape[-1])
+        counts = torch.stack([(a <= z).sum() for z in zs.double().to(a.device)]).to(torch.long)
+        return counts, torch.tensor(a.numel(), dtype=torch.long, device=target.device)
+    a = a.flatten()
     counts = torch.stack([(a <= z).sum() for z in zs.double().tolist()]).to(torch.long)
     return counts, torch.tensor(a.numel(), dtype=torch.long, device=target.device)
 
@@ -234,21 +240,42 @@ def _levels_tensor(levels: Sequence[float]) -> tuple[Tensor, Tensor]:
     return torch.tensor([float(c) for c in levels], dtype=torch.float64), zs
 
 
-def coverage_curve(preds: Tensor, std: Tensor, target: Tensor,
-                   levels: Sequence[float]) -> tuple[Tensor, Tensor]:
+def _half_widths(zs: Tensor, factors: Tensor | None, channels: int) -> Tensor:
+    """Half-widths in units of the raw std: ``z_c`` (L,), or ``z_c · factors[c, j]`` (L, C)."""
+    if factors is None:
+        return zs
+    f = torch.as_tensor(factors, dtype=torch.float64)
+    if f.shape != (zs.numel(), channels):
+        raise ValueError(f"factors must have shape (levels={zs.numel()}, channels={channels}), "
+                         f"got {tuple(f.shape)}")
+    if not bool((torch.isfinite(f) & (f > 0)).all()):
+        raise ValueError("factors must be positive and finite")
+    return zs[:, None] * f
+
+
+def coverage_curve(preds: Tensor, std: Tensor, target: Tensor, levels: Sequence[float],
+                   factors: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Nominal and observed coverage of central Gaussian intervals (reliability diagram).
+
+    Args:
+        factors: optional (L, C) multipliers of `std` per level and channel: the level-c
+            interval of channel j is ``μ ± z_c·factors[c, j]·σ`` (a post-hoc calibration,
+            `ustar.eval.calibration`); None: 1.
 
     Returns:
         (nominal, observed), both float64 (L,).
     """
     nominal, zs = _levels_tensor(levels)
-    counts, total = _coverage_update(preds, std, target, zs)
+    counts, total = _coverage_update(preds, std, target,
+                                     _half_widths(zs, factors, std.shape[-1]))
     return nominal, counts.double() / total
 
 
-def calibration_error(preds: Tensor, std: Tensor, target: Tensor,
-                      levels: Sequence[float]) -> Tensor:
-    """``mean over levels c of |observed coverage(c) - c|`` for central Gaussian intervals."""
+def calibration_error(preds: Tensor, std: Tensor, target: Tensor, levels: Sequence[float],
+                      factors: Tensor | None = None) -> Tensor:
+    """``mean over levels c of |observed coverage(c) - c|`` for central Gaussian intervals
+    (`factors` as in `coverage_curve`)."""
     nominal, zs = _levels_tensor(levels)
-    counts, total = _coverage_update(preds, std, target, zs)
+    counts, total = _coverage_update(preds, std, target,
+                                     _half_widths(zs, factors, std.shape[-1]))
     return _calibration_compute(counts, total, nominal)
