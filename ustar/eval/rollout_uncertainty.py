@@ -18,10 +18,14 @@ width + (2/alpha) x the distance by which the truth falls outside; lower is bett
 physical units per group; the ``dynamic`` group mixes m/s and rad/s, so its widths and
 scores are in normalised units (divided by the training state std).
 
-Calibration (`fit_rollout_calibration`): per horizon and state, the split-conformal scale
-s = the ceil((n+1) c)-th smallest of |e| / (z_c · std) over the n val starts, so that the
-scaled interval covers c of the val rollouts. Between the fitted horizons (the fan chart
-draws every step) the scale is interpolated linearly in horizon (`scale_at`).
+Calibration (`fit_rollout_calibration`): per horizon and physical group (velocity, rates,
+attitude, position; the dynamic group follows), the split-conformal scale s = the
+ceil((n+1) c)-th smallest of |e| / (z_c · std) over the n = starts x states of the group's
+val rollouts, so that the scaled interval covers c of them. Pooling the group's three states
+triples n (8 val episodes give only 32 starts at 5 s spacing, whose 95 % rank would be their
+maximum); the price is that states of one group share their scale. Between the fitted
+horizons (the fan chart draws every step) the scale is interpolated linearly in horizon
+(`scale_at`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +57,8 @@ from ustar.eval.evaluate import diverged_mask
 from ustar.metrics.functional import gaussian_z
 from ustar.models.rollout import NoVarianceHeadError, Predictor, rollout, sample_rollout
 
+#: The disjoint groups the rollout calibration pools (the dynamic group is velocity + rates).
+FIT_GROUPS = ("velocity", "rates", "attitude", "position")
 #: The rollout calibration's format (the ``rollout`` part of RUN_DIR/calibration.json).
 ROLLOUT_CALIBRATION_VERSION = 1
 METHOD = "conformal_scale"
@@ -77,7 +83,9 @@ class Moments:
     """A rollout's predictive distribution per start and step (physical units).
 
     Shapes: center, std, truth (B, n, 12), NaN after a start's last step (or where every
-    particle diverged); diverged (B, n) the share of a start's particles diverged by then.
+    particle diverged); diverged (B, n) the share of a start's particles diverged by then;
+    parts: named components of `std` scored on their own (the ensemble's ``epistemic`` and
+    ``aleatoric`` std), each (B, n, 12).
     """
 
     starts: list[Start]
@@ -85,6 +93,7 @@ class Moments:
     std: np.ndarray
     truth: np.ndarray
     diverged: np.ndarray
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def horizon_steps(horizons_s: Sequence[float], dt: float) -> dict[str, int]:
@@ -204,7 +213,8 @@ def _at(a: np.ndarray, n: int) -> np.ndarray:
 
 def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
                      coverage: float, state_std: np.ndarray,
-                     scale: np.ndarray | None = None, tag: str = "") -> dict[str, float]:
+                     scale: np.ndarray | None = None, tag: str = "",
+                     counts: bool = True) -> dict[str, float]:
     """PICP, MPIW and interval score per horizon and group (see the module docstring).
 
     Args:
@@ -212,9 +222,10 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
         scale: per fitted horizon and state (len(horizons_s), 12) the calibration scale;
             None: raw intervals.
         tag: the key suffix after the metric name (``"_cal"`` for calibrated ones).
+        counts: add ``<p>rollout_starts@<h>s`` (starts scored) and
+            ``<p>rollout_diverged_particles@<h>s`` (raw intervals only).
 
-    Keys: ``<p>rollout_{picp,mpiw,is}<c><tag>@<h>s/<group>``, and (raw only)
-    ``<p>rollout_starts@<h>s`` (starts scored) and ``<p>rollout_diverged_particles@<h>s``.
+    Keys: ``<p>rollout_{picp,mpiw,is}<c><tag>@<h>s/<group>`` and the counts.
     """
     c = f"{round(100 * coverage):d}"
     z = gaussian_z(coverage)
@@ -241,7 +252,7 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
                 if ok.any() else math.nan
             out[f"{p}rollout_is{c}{tag}{key}"] = float((score[:, cols] / norm).mean()) \
                 if ok.any() else math.nan
-        if scale is None:
+        if counts and scale is None:
             out[f"{p}rollout_starts@{label}"] = float(ok.sum())
             reached = np.isfinite(_at(m.truth, n)).all(axis=1)
             out[f"{p}rollout_diverged_particles@{label}"] = float(
@@ -251,7 +262,7 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
 
 def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
                             coverage: float, fitted_on: Mapping[str, Any]) -> dict[str, Any]:
-    """Per horizon and state, the split-conformal scale of the raw interval (module docstring).
+    """Per horizon and group, the split-conformal scale of the raw interval (module docstring).
 
     Args:
         m: the val rollouts' moments (never test or OOD).
@@ -259,8 +270,9 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
 
     Returns:
         The ``rollout`` part of the calibration file: method, coverage, horizons, states,
-        ``scale`` (one row of 12 per horizon; None where no start reached the horizon or the
-        quantile is infinite) and `fitted_on`.
+        ``scale`` (one row of 12 per horizon, the group's scale at each of its states; None
+        where too few starts reached the horizon or the quantile is infinite) and
+        `fitted_on`.
 
     Raises:
         RolloutCalibrationError: no val start reaches the shortest horizon.
@@ -279,7 +291,12 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
         err = np.abs(truth[ok] - center[ok])
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(err == 0, 0.0, err / (z * std[ok]))
-        rows.append([_conformal(ratio[:, i], coverage) for i in range(len(STATE_NAMES))])
+        row: list[float | None] = [None] * len(STATE_NAMES)
+        for g in FIT_GROUPS:  # one scale per physical group, pooled over its states
+            idx = UNCERTAINTY_GROUPS[g]
+            value = _conformal(ratio[:, idx].ravel(), coverage)
+            row[idx] = [value] * len(row[idx])
+        rows.append(row)
     if not counts or counts[0] == 0:
         raise RolloutCalibrationError(
             "no val rollout reaches the shortest horizon: the rollout calibration needs the "
@@ -407,6 +424,10 @@ def score_subsets(moments_of: MomentsOf, subsets: Mapping[str, Sequence[Episode]
         m = moments_of(name, episodes, starts)
         moments[name] = m
         metrics.update(interval_metrics(f"{name}/", m, dt, horizons, coverage, state_std))
+        for part, std in m.parts.items():  # raw intervals of each component alone
+            metrics.update(interval_metrics(f"{name}/", replace(m, std=std), dt, horizons,
+                                            coverage, state_std, tag=f"_{part}",
+                                            counts=False))
         if table is not None:
             metrics.update(interval_metrics(f"{name}/", m, dt, horizons, coverage, state_std,
                                             scale=table, tag="_cal"))

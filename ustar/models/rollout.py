@@ -81,8 +81,8 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
                 raise NoVarianceHeadError(
                     "trajectory sampling needs a model with a Gaussian head (E5); this one "
                     "predicts no std: use the seed ensemble for its rollout uncertainty "
-                    "(python eval.py ensemble=SWEEP_DIR) or set "
-                    "evaluation.rollout_uncertainty.enabled=false")
+                    "(python eval.py ensemble=SWEEP_DIR), or leave "
+                    "evaluation.rollout_uncertainty.sampling at auto")
             eps = torch.randn(nxt.shape, generator=generator, dtype=nxt.dtype,
                               device=nxt.device)
             nxt = nxt + pred.std * eps
