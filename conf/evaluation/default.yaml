@@ -24,6 +24,15 @@ calibration:                        # post-hoc one-step calibration, fitted on v
   method: scale                     # scale: per-state sigma scale | conformal: per-state quantiles of |e|/sigma | none
   refit: false                      # true: refit and overwrite RUN_DIR/calibration.json
   min_factor: 1.0e-6                # floor of a fitted scale/quantile [sigma]: exact val predictions keep a positive interval
+rollout_uncertainty:                # rollout intervals per horizon and group (docs/uncertainty.md "Rollout uncertainty")
+  sampling: auto                    # trajectory sampling in eval.py run=: auto = models with a Gaussian head | true (required) | false
+  particles: 32                     # N sampled trajectories per start, advanced as one batch (PETS-style)
+  seed: 0                           # seed of the draws (one generator per subset, from seed and name): same seed, same metrics
+  start_every_s: 5.0                # a rollout start every 5 s from the first warm start (SPEC §6), each rolled max(horizons_s)
+  coverage: 0.95                    # level of rollout PICP/MPIW/interval score and of the val calibration
+  batch_starts: 8                   # starts per forward pass (x particles rows): speed only; it changes which draw goes where
+  ensemble_particles: 8             # eval.py ensemble=: sampled trajectories per member that has a Gaussian head
+  fan_levels: [0.5, 0.9]            # central bands of the fan chart (fig15)
 gate:
   wind_split: median                # high- vs low-wind samples split at the median |wind|
 figures:

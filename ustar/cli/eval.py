@@ -27,10 +27,11 @@ def subsets_of(cfg: DictConfig) -> list[str] | None:
 
 
 def main_eval(cfg: DictConfig) -> dict[str, Any]:
-    """Evaluate ``run=`` or aggregate ``aggregate=``; exactly one of them must be given."""
-    if (cfg.run is None) == (cfg.aggregate is None):
-        raise ConfigError("give exactly one of run=RUN_DIR (evaluate a trained run) or "
-                          "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds)")
+    """Evaluate ``run=``, aggregate ``aggregate=`` or ``ensemble=``; exactly one is given."""
+    if sum(cfg.get(k) is not None for k in ("run", "aggregate", "ensemble")) != 1:
+        raise ConfigError("give exactly one of run=RUN_DIR (evaluate a trained run), "
+                          "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds) or "
+                          "ensemble=SWEEP_DIR (one variant's seed runs as an ensemble)")
     for target in cfg.allow_targets:  # the user's own classes, trusted by name
         allow_target(str(target))
     if cfg.aggregate is not None:
@@ -39,6 +40,14 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
         result = aggregate(cfg.aggregate, **to_plain(cfg.evaluation.aggregate))
         log.info("summary written: %s", result["files"])
         print(f"summary: {result['files']['md']}")
+        return result
+    if cfg.get("ensemble") is not None:
+        from ustar.eval.ensemble import evaluate_ensemble
+
+        data = None if cfg.get("data") is None else str(cfg.data.root)
+        result = evaluate_ensemble(cfg.ensemble, to_plain(cfg.evaluation), subsets_of(cfg),
+                                   data_root=data)
+        print(f"ensemble evaluation written below {cfg.ensemble}")
         return result
     from ustar.eval.run import evaluate_run, evaluation_dir
 

@@ -33,6 +33,8 @@ __all__ = [
     "plot_one_step_intervals",
     "plot_reliability",
     "plot_reliability_groups",
+    "plot_rollout_coverage",
+    "plot_rollout_fan",
     "plot_seed_intervals",
     "plot_states",
     "plot_trajectory",
@@ -526,5 +528,99 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
         ax.set_ylabel(f"mean [{unit}]" if unit else "mean", fontsize=8)
         ax.grid(True, axis="y", alpha=0.3)
     fig.suptitle(title)
+    save_figure(fig, path)
+    return fig
+
+
+def plot_rollout_fan(path: PathLike, t: np.ndarray, truth: np.ndarray, center: np.ndarray,
+                     std: np.ndarray, labels: Sequence[str], levels: Sequence[float],
+                     horizontal: tuple[np.ndarray, np.ndarray] | None = None,
+                     title: str = "") -> Figure:
+    """Fig. 15: a rollout's fan chart, the truth inside the central bands of its
+    predictive distribution (``center ± z_p std`` for each level p of `levels`).
+
+    Args:
+        t: (n,) time since the rollout's start [s].
+        truth, center, std: (n, S), one panel per column, `labels` its y label with unit.
+        horizontal: optionally (error (n,), sigma (n,)): a last panel with the horizontal
+            distance of the truth from the center [m] and the radius that holds p of a
+            circular 2-D Gaussian of per-axis std sigma, ``sigma sqrt(-2 ln(1 - p))``.
+        title: the figure title.
+    """
+    t = _arr(t, "t", 1)
+    arrays = {"truth": _arr(truth, "truth", 2), "center": _arr(center, "center", 2),
+              "std": _arr(std, "std", 2)}
+    for k, a in arrays.items():
+        _check_series(t, k, a, len(labels))
+    levels = sorted(float(p) for p in levels)
+    if not levels or not all(0 < p < 1 for p in levels):
+        raise ValueError(f"fan chart levels must lie in (0, 1), got {levels}")
+    from statistics import NormalDist
+
+    zs = [NormalDist().inv_cdf(0.5 + p / 2) for p in levels]
+    shades = np.linspace(0.45, 0.2, len(levels))
+    fig, axes = _series_axes(len(labels) + (horizontal is not None), title or "Rollout fan")
+    for ax, (i, label) in zip(axes, enumerate(labels)):
+        for p, z, a in reversed(list(zip(levels, zs, shades))):
+            half = z * arrays["std"][:, i]
+            ax.fill_between(t, arrays["center"][:, i] - half, arrays["center"][:, i] + half,
+                            color=ROLLOUT, alpha=float(a), lw=0, label=f"{100 * p:g} % band")
+        ax.plot(t, arrays["center"][:, i], color=ROLLOUT, lw=0.8, label="rollout mean")
+        ax.plot(t, arrays["truth"][:, i], color=TRUTH, lw=1.0, label="truth")
+        ax.set_ylabel(label, fontsize=8)
+    if horizontal is not None:
+        err, sigma = (_arr(x, name, 1) for x, name in zip(horizontal, ("error", "sigma")))
+        if err.shape != t.shape or sigma.shape != t.shape:
+            raise ValueError(f"horizontal error and sigma need {t.size} values each")
+        ax = axes[len(labels)]
+        for p, a in reversed(list(zip(levels, shades))):
+            ax.fill_between(t, 0.0, sigma * np.sqrt(-2.0 * np.log(1.0 - p)), color=ROLLOUT,
+                            alpha=float(a), lw=0)
+        ax.plot(t, err, color=TRUTH, lw=1.0)
+        ax.set_ylabel("horizontal error [m]", fontsize=8)
+    _legend(fig, axes)
+    save_figure(fig, path)
+    return fig
+
+
+def plot_rollout_coverage(path: PathLike, horizons_s: np.ndarray,
+                          coverage: Mapping[str, Mapping[str, Mapping[str, np.ndarray]]],
+                          nominal: float, controls: Sequence[str] = (),
+                          title: str = "Rollout interval coverage against horizon") -> Figure:
+    """Fig. 16: rollout PICP against horizon, one panel per group, one colour per subset;
+    calibrated solid, raw dashed, the nominal level grey. Diagnostic control subsets
+    (`controls`) are labelled so.
+
+    Args:
+        horizons_s: (K,) horizons [s].
+        coverage: ``{subset: {group: {"raw": (K,), "calibrated": (K,)}}}`` (calibrated
+            optional); every subset names the same groups.
+    """
+    h = _arr(horizons_s, "horizons_s", 1)
+    if not coverage:
+        raise ValueError("plot_rollout_coverage needs at least one subset")
+    groups = list(next(iter(coverage.values())))
+    fig, axes = _series_axes(len(groups), title)
+    for ax, g in zip(axes, groups):
+        ax.axhline(nominal, color="grey", lw=1.0, ls="--", label=f"nominal {nominal:g}")
+        for k, (subset, by_group) in enumerate(coverage.items()):
+            name = f"{subset} (control)" if subset in controls else subset
+            for kind, style in (("calibrated", "-"), ("raw", "--")):
+                if kind not in by_group[g]:
+                    continue
+                a = _arr(by_group[g][kind], f"coverage[{subset!r}][{g!r}][{kind!r}]", 1)
+                if a.shape != h.shape:
+                    raise ValueError(f"coverage[{subset!r}][{g!r}][{kind!r}] has {a.size} "
+                                     f"values for {h.size} horizons")
+                ax.plot(h, a, style, color=f"C{k}", marker="o", ms=3, lw=1.2,
+                        label=f"{name}, {kind}")
+        ax.set_ylim(0, 1.02)
+        ax.set_xscale("log")
+        ax.set_xticks(h, [f"{x:g}" for x in h])
+        ax.minorticks_off()
+        ax.set_ylabel(f"{g} PICP [-]", fontsize=8)
+    for ax in axes[-1:]:
+        ax.set_xlabel("horizon [s]")
+    _legend(fig, axes)
     save_figure(fig, path)
     return fig

@@ -16,9 +16,11 @@ from ustar.channels import (
     STATE_GROUPS,
     STATE_NAMES,
     UNCERTAINTY_GROUPS,
+    UNITS,
 )
 from ustar.eval import figures
 from ustar.eval.evaluate import SubsetResult
+from ustar.eval.rollout_uncertainty import RolloutUncertainty, write_rollout_figures
 from ustar.metrics.functional import gaussian_z
 from ustar.models.predictor import NextStatePredictor
 from ustar.runs import TENSORBOARD_DIR
@@ -33,8 +35,10 @@ def _pick(results: SubsetResult, episode_id: int | None) -> Any:
 
 
 def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
-                  settings: dict[str, Any], out: Path) -> list[Path]:
-    """The per-run figures of SPEC §4.1 that apply to this model and these subsets."""
+                  settings: dict[str, Any], out: Path,
+                  rollouts: RolloutUncertainty | None = None) -> list[Path]:
+    """The per-run figures of SPEC §4.1 that apply to this model and these subsets (and
+    the rollout-uncertainty figures 15-16 when `rollouts` were sampled)."""
     fig_cfg = settings["figures"]
     shown = [STATE_NAMES.index(s) for s in fig_cfg["states_shown"]]
     names = [STATE_NAMES[i] for i in shown]
@@ -114,6 +118,8 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
              r.one_step_std[k][:, shown], gaussian_z(coverage), names=names,
              title=f"One-step residuals with {100 * coverage:g} % intervals, test episode "
                    f"{r.episode.id}")
+    if rollouts is not None:
+        written += write_rollout_figures(rollouts, settings, out, net.dt)
     return written
 
 
@@ -243,6 +249,7 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
         lines += subset_table("PICP95 per group, raw and calibrated", [
             (f"{g} {kind} [-]", f"picp95{suffix}/{g}", False)
             for g in UNCERTAINTY_GROUPS for kind, suffix in (("raw", ""), ("cal.", "_cal"))])
+    lines += rollout_uncertainty_lines(metrics, subsets, label, digits)
     lines += subset_table("High-maneuver segments", [
         ("segments", "maneuver_segments", True), ("samples", "maneuver_samples", True),
         ("duration [s]", "maneuver_seconds", False),
@@ -260,6 +267,48 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
               f"{metrics.get('cost/device', '?')} |", "", "## Figures", ""]
     lines += [f"![{p.stem}](figures/{p.name})" for p in figure_paths]
     return "\n".join(lines) + "\n"
+
+
+def rollout_uncertainty_lines(metrics: dict[str, Any], subsets: Sequence[str],
+                              label: dict[str, str], digits: int) -> list[str]:
+    """Table 8's rollout half: per group, rollout PICP and MPIW per horizon, raw / calibrated
+    in each cell (nothing when the rollouts were not sampled)."""
+    found = [k for k in metrics if k.startswith(f"{subsets[0]}/rollout_picp") and "_cal" not in
+             k and k.endswith("/dynamic")]
+    if not found:
+        return []
+    level = found[0].split("rollout_picp")[1].split("@")[0]
+    hs = [k.split("@")[1].split("/")[0] for k in found]
+    def num(key: str) -> float | None:
+        v = metrics.get(key)
+        return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+    lines = ["", "## Rollout uncertainty (Table 8, rollout half)", "",
+             f"{level} % intervals of the rollout at horizon h from multi-start rollouts "
+             f"({metrics.get('rollout/source', 'trajectory sampling')}), pooled over the "
+             "starts reaching h and the group's states. Each cell: raw / calibrated "
+             "(horizon-dependent scale fitted on val rollouts only; docs/uncertainty.md). "
+             f"Starts scored at h = {hs[0][:-1]} s: "
+             + ", ".join(f"{s} {num(f'{s}/rollout_starts@{hs[0]}') or 0:.0f}" for s in subsets)
+             + "."]
+    for metric, what in (("picp", "PICP"), ("mpiw", "MPIW")):
+        for g in UNCERTAINTY_GROUPS:
+            first = STATE_NAMES[UNCERTAINTY_GROUPS[g]][0]
+            unit = "[-]" if metric == "picp" else (
+                "[norm.]" if g == "dynamic" else f"[{UNITS[first]}]")
+            cols = []
+            for h in hs:
+                raw = format_column([num(f"{s}/rollout_{metric}{level}@{h}/{g}")
+                                     for s in subsets], digits)
+                cal = format_column([num(f"{s}/rollout_{metric}{level}_cal@{h}/{g}")
+                                     for s in subsets], digits)
+                cols.append([f"{a} / {b}" for a, b in zip(raw, cal)])
+            lines += ["", f"### {what}{level} {g} {unit}", "",
+                      "| subset | " + " | ".join(f"h = {h[:-1]} s" for h in hs) + " |",
+                      "|---|" + "---|" * len(hs),
+                      *[f"| {label[s]} | " + " | ".join(c[i] for c in cols) + " |"
+                        for i, s in enumerate(subsets)]]
+    return lines
 
 
 def log_figures_to_tensorboard(run_dir: Path, paths: Sequence[Path]) -> None:

@@ -25,6 +25,7 @@ from ustar.data.episodes import atomic_write_json, atomic_write_text, load_datas
 from ustar.eval.calibration import check_settings, ensure_one_step
 from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
+from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
 from ustar.provenance import code_provenance
 from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run
 
@@ -81,6 +82,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     check_settings(settings)
     cfg, module, ckpt = load_run(run_dir, checkpoint)
     net = module.net
+    sampled = wants_sampling(net, settings)  # rollout-uncertainty settings refused up front
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
@@ -108,6 +110,11 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
                                      calibration=one_step)
         metrics.update(results[s].metrics)
+    rollouts = evaluate_run_rollouts(run_dir, cfg, net, ckpt,
+                                     {s: dataset.episodes(s) for s in wanted},
+                                     settings) if sampled else None
+    if rollouts is not None:
+        metrics.update(rollouts.metrics)
     lam = net.physics_coefficient
     if lam is not None:
         metrics["gate/lambda"] = float(lam.detach())
@@ -134,7 +141,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         atomic_write_text(out / "reliability_groups.csv", _csv(rows))
     paths: list[Path] = []
     if settings["figures"]["enabled"]:
-        paths = write_figures(results, net, settings, out / "figures")
+        paths = write_figures(results, net, settings, out / "figures", rollouts)
         log_figures_to_tensorboard(run_dir, paths)
     atomic_write_text(out / "report.md", report_markdown(
         run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths,
