@@ -383,7 +383,7 @@ def plot_reliability_groups(path: PathLike, nominal: np.ndarray,
     if not groups or any(list(g) != groups for g in curves.values()):
         raise ValueError(f"every set of curves must name the same groups, got "
                          f"{ {k: list(v) for k, v in curves.items()} }")
-    fig = Figure(figsize=(3.0 * len(groups), 3.6), layout="constrained")
+    fig = Figure(figsize=(3.0 * len(groups), 4.0), layout="constrained")
     axes = fig.subplots(1, len(groups), squeeze=False, sharey=True).ravel()
     for ax, g in zip(axes, groups):
         ax.plot([0, 1], [0, 1], color="grey", lw=1.0, ls="--", label="ideal")
@@ -397,7 +397,7 @@ def plot_reliability_groups(path: PathLike, nominal: np.ndarray,
             top.append(f"{kind} {a[-1]:.3f}")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1.02)
-        ax.set_aspect("equal")
+        ax.set_box_aspect(1)  # square panels that the layout engine can place
         ax.set_xlabel("nominal coverage [-]")
         ax.set_title(f"{g}\n@{c[-1]:g}: " + ", ".join(top), fontsize=8)
         ax.grid(True, alpha=0.3)
