@@ -234,7 +234,7 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
             ("calibration error [-]", "calibration_error_cal", False)],
             intro=f"Sigma calibrated post hoc, method `{metrics.get('calibration/method')}`, "
                   f"fitted on {metrics.get('calibration/fitted_on')} (never on test or OOD; "
-                  "docs/uncertainty.md). Factor of the 95 % sigma per state: "
+                  "docs/uncertainty.md). Factor of sigma at the MPIW level per state: "
                   f"{factors}.")
         lines += subset_table("Dynamic states u, v, w, p, q, r: raw and calibrated", [
             ("PICP95 raw [-]", "picp95/dynamic", False),
