@@ -3,9 +3,13 @@
     python benchmarks/evaluate.py                       # E5 smoke run on the default dataset
     python benchmarks/evaluate.py --run RUN_DIR         # an existing trained run
 
-Prints the seconds to evaluate the run (every metric, figures and report), the recursive
-rollout's milliseconds per step against one one-step forward of the same batch (all
-episodes of the test subset; target ratio <= 1.3) and the one-step latency at batch 1 and 256.
+Prints the seconds to evaluate the run (every metric, figures and report; for a model with a
+Gaussian head this includes trajectory sampling, N = 32 particles per start, and the val
+calibration of the rollout intervals), the recursive rollout's milliseconds per step against
+one one-step forward of the same batch (all episodes of the test subset; target ratio <= 1.3),
+the sampled rollout's cost per particle-step at N = 1, 8, 32 particles against the
+deterministic rollout's cost per sample-step at the same total batch (target <= 1.2) and the
+one-step latency at batch 1 and 256.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +28,7 @@ from ustar.cli.train import run
 from ustar.data.episodes import load_dataset
 from ustar.eval.evaluate import cost, median_ms
 from ustar.eval.run import evaluate_run, load_run
-from ustar.models.rollout import rollout
+from ustar.models.rollout import rollout, sample_rollout
 from ustar.utils.build import to_plain
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -34,6 +39,10 @@ def main() -> None:
     parser.add_argument("--run", help="a trained run folder (default: make an E5 smoke run)")
     parser.add_argument("--experiment", default="E5")
     parser.add_argument("--steps", type=int, default=100, help="rollout steps timed")
+    parser.add_argument("--batch", type=int, default=256,
+                        help="total rows (starts x particles) of the sampling comparison")
+    parser.add_argument("--skip-eval", action="store_true",
+                        help="time only the rollouts, not the whole evaluation")
     args = parser.parse_args()
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("train", overrides=[f"experiment={args.experiment}", "budget=smoke",
@@ -46,7 +55,8 @@ def main() -> None:
         run(cfg)
     settings = to_plain(cfg.evaluation)
     start = time.perf_counter()
-    evaluate_run(run_dir, settings)
+    if not args.skip_eval:
+        evaluate_run(run_dir, settings)
     total = time.perf_counter() - start
     _, module, _ = load_run(run_dir)
     net = module.net
@@ -61,12 +71,45 @@ def main() -> None:
         per_step = median_ms(lambda: rollout(net, states, controls, wind, args.steps),
                              repeats=5, warmup=1) / args.steps
         costs = cost(net, episodes, H, settings["cost"])
+    sampling = sampling_costs(net, states, controls, wind, args.steps, args.batch) \
+        if net.probabilistic else {}
     print(f"run {run_dir} ({run_cfg.name}); torch threads {torch.get_num_threads()}")
-    print(f"evaluate on {settings['subsets']}: {total:.1f} s")
+    if not args.skip_eval:
+        print(f"evaluate on {settings['subsets']}: {total:.1f} s")
+    for n, (det_us, sam_us) in sampling.items():
+        print(f"sampled rollout, N = {n:2d} ({args.batch // n} starts x {n}): "
+              f"{sam_us:.2f} us per particle-step; deterministic, batch {args.batch}: "
+              f"{det_us:.2f} us per sample-step; ratio {sam_us / det_us:.3f} (target <= 1.2)")
     print(f"one-step forward, batch {len(episodes)}: {one:.3f} ms; rollout: {per_step:.3f} ms "
           f"per step; ratio {per_step / one:.3f} (target <= 1.3)")
     print(f"one-step latency: batch 1 {costs['cost/one_step_ms_b1']:.3f} ms, batch 256 "
           f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
+
+
+def sampling_costs(net, states, controls, wind, steps: int, batch: int, repeats: int = 3
+                   ) -> dict[int, tuple[float, float]]:
+    """Per N: (deterministic us per sample-step, sampled us per particle-step), both at
+    `batch` rows in total (the episodes repeated to fill them). The two are timed in turn,
+    `repeats` times after one warm-up pair, so load on a shared machine hits both alike."""
+    out = {}
+    for n in (1, 8, 32):
+        starts = max(1, batch // n)
+        rows = starts * n
+        start_idx, row_idx = torch.arange(starts) % len(states), torch.arange(rows) % len(states)
+        det = partial(rollout, net, states[row_idx], controls[row_idx], wind[row_idx], steps)
+        sam = partial(sample_rollout, net, states[start_idx], controls[start_idx],
+                      wind[start_idx], steps, n, torch.Generator().manual_seed(0))
+        times: dict[str, list[float]] = {"det": [], "sam": []}
+        with torch.no_grad():
+            for k in range(repeats + 1):
+                for name, fn in (("det", det), ("sam", sam)):
+                    t0 = time.perf_counter()
+                    fn()
+                    if k:  # the first pair warms up
+                        times[name].append(time.perf_counter() - t0)
+        per = {k: 1e6 * float(np.median(v)) / (steps * rows) for k, v in times.items()}
+        out[n] = (per["det"], per["sam"])
+    return out
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,15 @@ def test_calibration_fitted_on_val_restores_coverage_of_a_too_narrow_model() -> 
         assert cal[f"test/rollout_mpiw95_cal@{h}/dynamic"] > raw[f"test/rollout_mpiw95@{h}/dynamic"]
     with pytest.raises(ValueError, match="does not fit this evaluation"):
         scale_table(fit, [0.5, 1.0], 0.95)
+    # 5 val starts x 3 states are too few for a 95 % split-conformal rank: no scale, NaN
+    few = replace(moments["val"], starts=moments["val"].starts[:5],
+                  **{k: getattr(moments["val"], k)[:5]
+                     for k in ("center", "std", "truth", "diverged")})
+    thin = scale_table(fit_rollout_calibration(few, 0.1, horizons, 0.95, {}), horizons, 0.95)
+    assert np.isnan(thin).all()
+    none = interval_metrics("test/", moments["test"], 0.1, horizons, 0.95, np.ones(STATE_DIM),
+                            scale=thin, tag="_cal")
+    assert math.isnan(none["test/rollout_picp95_cal@2s/velocity"])
 
 
 # --------------------------------------------------------------------------- on runs

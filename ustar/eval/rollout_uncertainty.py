@@ -246,12 +246,14 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
             cols = idx
             norm = state_std[cols] if g == "dynamic" else 1.0  # mixed units: normalised
             key = f"@{label}/{g}"
-            out[f"{p}rollout_picp{c}{tag}{key}"] = float(inside[:, cols].mean()) if ok.any() \
+            # no start scored, or no scale fitted (too few val starts reached h): NaN
+            scored = ok.any() and (scale is None or bool(np.isfinite(scale[k][cols]).all()))
+            out[f"{p}rollout_picp{c}{tag}{key}"] = float(inside[:, cols].mean()) if scored \
                 else math.nan
             out[f"{p}rollout_mpiw{c}{tag}{key}"] = float((width[:, cols] / norm).mean()) \
-                if ok.any() else math.nan
+                if scored else math.nan
             out[f"{p}rollout_is{c}{tag}{key}"] = float((score[:, cols] / norm).mean()) \
-                if ok.any() else math.nan
+                if scored else math.nan
         if counts and scale is None:
             out[f"{p}rollout_starts@{label}"] = float(ok.sum())
             reached = np.isfinite(_at(m.truth, n)).all(axis=1)
