@@ -98,7 +98,7 @@ DATA_CASES: list[Case] = [
     Case("train_on_a_folder_made_with_another_config",
          (*DATA_TRAIN, "data.root={tiny}", "data.generator.seed=142"),
          "{tiny} was generated with a different dataset config (folder -> requested: ",
-         unchanged=("{tiny}", "{tmp}/logs")),
+         unchanged=("{tiny}", "{tmp}/logs"), slow=True),  # in-process: test_data_hardening
     Case("generate_with_a_manifest_entry_without_sha256",
          ("-m", "ustar.data.generate", "root={tmp}/nosha"), "episode 2 has no 'sha256' key",
          unchanged=("{tmp}/nosha",), setup=manifest_without_sha256),
