@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import onnxruntime as ort
 import torch
 from hydra import compose, initialize_config_dir
 
@@ -58,10 +59,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=7)
     args = parser.parse_args()
-    import onnxruntime as ort
-
     torch.set_num_threads(args.threads)
-    tmp = Path(tempfile.mkdtemp())
+    with tempfile.TemporaryDirectory() as folder:  # the smoke run and both exports
+        measure(args, Path(folder))
+
+
+def measure(args: argparse.Namespace, tmp: Path) -> None:
+    """Export the run (or a smoke run made in `tmp`) into `tmp` and print the table."""
     run_dir = args.run
     if run_dir is None:
         with initialize_config_dir(config_dir=CONF, version_base="1.3"):

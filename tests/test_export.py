@@ -29,8 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ("E2", "E5", "E7")
 #: float32 parity of an exported file with PyTorch (issue #12: <= 1e-5), relative + absolute.
 TOL = 1e-5
-#: A 50-step rollout feeds every step's small float32 differences back into the next.
-ROLLOUT_STEPS, ROLLOUT_TOL = 50, 1e-4
+#: The rollout of the issue: 50 steps fed back, to the same tolerance (measured: 1e-6).
+ROLLOUT_STEPS = 50
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +124,7 @@ def test_rollout_driven_from_onnxruntime_matches_pytorch(runs, exported, tiny_ro
         means.append(mean[0])
         history = np.concatenate([history[:, 1:], mean[:, None]], axis=1)
     diff = np.abs(np.stack(means) - ref.numpy())
-    assert (diff <= ROLLOUT_TOL * (1 + np.abs(ref.numpy()))).all(), diff.max()
+    assert (diff <= TOL * (1 + np.abs(ref.numpy()))).all(), diff.max()
 
 
 def test_gate_fixed_checkpoint_predicts_identically_after_loading(cfg, windows) -> None:
@@ -188,3 +188,29 @@ def test_unknown_format_from_the_command_line(tmp_path: Path) -> None:
         "error: format=tflite: not a known export format; use one of onnx, torchscript"]
     assert not out.exists()
 
+
+
+def test_command_line_export_checks_and_describes_the_file(runs, monkeypatch, capsys) -> None:
+    from ustar.cli.export import main
+
+    monkeypatch.setattr(sys, "argv", ["ustar.export", f"run={runs['E5']}",
+                                      "format=torchscript"])
+    main()  # out=null: RUN_DIR/export/onestep.pt, self-checked at conf/export.yaml's tolerance
+    out = capsys.readouterr().out.splitlines()
+    path = runs["E5"] / "export" / "onestep.pt"
+    assert out[0] == f"exported: {path.resolve()}"
+    assert out[1].strip() == ("E5 (seed 42), dt 0.02 s: inputs states (B, 50, 12), controls "
+                              "(B, 50, 4), wind (B, 50, 3); outputs mean, std (B, 12)")
+    assert read_metadata(path, "torchscript")["outputs"] == ["mean", "std"]
+
+
+def test_an_export_that_disagrees_with_pytorch_writes_nothing(runs, tmp_path: Path,
+                                                              monkeypatch) -> None:
+    import ustar.export
+
+    real = ustar.export.run_file
+    monkeypatch.setattr(ustar.export, "run_file",
+                        lambda *a: tuple(x + 1e-3 for x in real(*a)))  # a broken exporter
+    with pytest.raises(ExportError, match=r"mean differs from PyTorch's by up to 0\.001"):
+        export_run(runs["E2"], "torchscript", tmp_path / "e2.pt", tolerance=TOL)
+    assert not list(tmp_path.iterdir())  # neither the file nor a temporary one

@@ -29,6 +29,7 @@ import copy
 import importlib
 import json
 import logging
+import math
 import os
 import warnings
 from collections.abc import Callable
@@ -87,11 +88,15 @@ class OneStep(nn.Module):
 
 
 class RealSpectralConv1d(nn.Module):
-    """`SpectralConv1d` in real arithmetic, for ONNX, which has no complex tensors.
+    """`SpectralConv1d` in real arithmetic, for ONNX: no complex tensors and no DFT operator.
 
-    The same map: the complex product of the lowest modes with the weights is written out
-    in real and imaginary parts, and the modes above are zero-padded before the inverse
-    transform. Shares the original's weight.
+    The same map, written out: the lowest `m` Fourier coefficients of each channel as
+    products with cosine and sine rows (``X_k = sum_t x_t exp(-2 pi i k t / T)``), their
+    complex product with the weights in real and imaginary parts, and the inverse real
+    transform of those `m` modes (the others zero: ``x_t = sum_k c_k / T (Yr_k cos - Yi_k
+    sin)(2 pi k t / T)``, ``c_k`` = 1 for the mean and the Nyquist mode, else 2, as
+    ``irfft`` takes them). Matrix products, because onnxruntime's DFT of a length that is
+    not a power of two costs O(T^2) per channel. Shares the original's weight.
     """
 
     def __init__(self, conv: SpectralConv1d) -> None:
@@ -101,19 +106,26 @@ class RealSpectralConv1d(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Shapes: x (B, C, T) -> (B, C, T)."""
-        xf = torch.view_as_real(torch.fft.rfft(x, dim=-1))  # (B, C, T//2+1, 2)
-        m = min(self.modes, xf.shape[-2])
-        xr, xi = xf[..., :m, 0], xf[..., :m, 1]
+        T = x.shape[-1]  # fixed by the run's history: the basis is a constant of the graph
+        m = min(self.modes, T // 2 + 1)
+        k = torch.arange(m, device=x.device)
+        # k t reduced mod T in integers first, so every angle is in [0, 2 pi) and exact
+        turns = (k[:, None] * torch.arange(T, device=x.device)[None, :]) % T
+        angle = turns.to(x.dtype) * (2 * math.pi / T)
+        cos, sin = torch.cos(angle), torch.sin(angle)  # (m, T)
+        xr, xi = x @ cos.T, -(x @ sin.T)  # (B, C, m)
         wr, wi = self.weight[..., :m, 0], self.weight[..., :m, 1]
 
         def mix(a: Tensor, b: Tensor) -> Tensor:
             return torch.einsum("bit,iot->bot", a, b)
 
-        pad = (0, xf.shape[-2] - m)
-        yr = nn.functional.pad(mix(xr, wr) - mix(xi, wi), pad)
-        yi = nn.functional.pad(mix(xr, wi) + mix(xi, wr), pad)
-        y = torch.view_as_complex(torch.stack([yr, yi], dim=-1))
-        return torch.fft.irfft(y, n=x.shape[-1], dim=-1)
+        weight = torch.full((m,), 2.0 / T, dtype=x.dtype, device=x.device)
+        weight[0] = 1.0 / T
+        if T % 2 == 0 and m == T // 2 + 1:
+            weight[-1] = 1.0 / T  # the Nyquist mode
+        yr = (mix(xr, wr) - mix(xi, wi)) * weight
+        yi = (mix(xr, wi) + mix(xi, wr)) * weight
+        return yr @ cos - yi @ sin
 
 
 def _real_spectral(module: nn.Module) -> None:
