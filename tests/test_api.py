@@ -132,3 +132,30 @@ def test_import_ustar_stays_light() -> None:
     code = "import sys, ustar, ustar.frames; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_predict_applies_the_runs_calibration(trained: Path, episode: pd.DataFrame,
+                                              tmp_path: Path) -> None:
+    import shutil
+
+    from ustar.eval.calibration import (
+        Calibration,
+        FittedOn,
+        OneStepCalibration,
+        RunIdentity,
+        save_calibration,
+    )
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    raw = ustar.load_run(run_dir)
+    assert raw.calibration is None
+    scales = {s: 1.0 + 0.1 * i for i, s in enumerate(STATE_NAMES)}
+    save_calibration(run_dir, Calibration(
+        RunIdentity.of(raw.config, raw.checkpoint), FittedOn("val", [40], "x"),
+        OneStepCalibration("scale", {s: {"scale": v} for s, v in scales.items()})))
+    model = ustar.load_run(run_dir)
+    cal, unc = model.predict(episode), model.predict(episode, calibrated=False)
+    for s, v in scales.items():
+        np.testing.assert_allclose(cal[f"{s}_std"].iloc[60:], v * unc[f"{s}_std"].iloc[60:])
+    pd.testing.assert_frame_equal(cal.filter(like="_mean"), unc.filter(like="_mean"))

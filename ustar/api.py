@@ -35,6 +35,7 @@ from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 from ustar.data.episodes import Episode
 from ustar.data.episodes import load_dataset as _load_dataset
 from ustar.errors import UserError
+from ustar.eval.calibration import Calibration, RunIdentity, load_calibration
 from ustar.eval.evaluate import one_step_predictions
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
@@ -110,15 +111,22 @@ class Model:
         net: the next-state predictor (a ``torch.nn.Module``, in eval mode).
         config: the run's resolved training config (``config.yaml``).
         folder: the run folder; ``checkpoint`` the file the weights came from.
+        calibration: the run's post-hoc calibration (``calibration.json``, fitted on val;
+            docs/uncertainty.md), or None.
         name, seed, history, dt: the variant, training seed, history length H and step [s].
     """
 
+    #: The nominal level whose calibration factor scales a reported std (a conformal
+    #: calibration has one per level; evaluation's NLL uses the same one).
+    STD_LEVEL = 0.95
+
     def __init__(self, net: NextStatePredictor, config: Any, folder: Path,
-                 checkpoint: Path) -> None:
+                 checkpoint: Path, calibration: Calibration | None = None) -> None:
         self.net = net.eval()
         self.config = config
         self.folder = folder
         self.checkpoint = checkpoint
+        self.calibration = calibration
         self.name = str(config.name)
         self.seed = int(config.seed)
         self.history = int(config.data.history)
@@ -169,11 +177,14 @@ class Model:
             data.update({f"{s}_std": std[:, i] for i, s in enumerate(STATE_NAMES)})
         return pd.DataFrame(data, index=index)
 
-    def predict(self, episode: EpisodeLike, batch_size: int = 4096) -> pd.DataFrame:
+    def predict(self, episode: EpisodeLike, calibrated: bool = True,
+                batch_size: int = 4096) -> pd.DataFrame:
         """One-step predictions for every row of `episode`.
 
         Row t holds the prediction of the state at t from the H samples ending at t-1 (NaN
-        where t < H): the same windows as the evaluation's one-step metrics (SPEC §4).
+        where t < H): the same windows as the evaluation's one-step metrics (SPEC §4). The
+        std is calibrated where the run has a one-step calibration, unless `calibrated` is
+        False (the head's raw std).
         """
         cols = _columns(episode)
         n = len(cols[STATE_NAMES[0]])
@@ -189,6 +200,8 @@ class Model:
         if "std" in out:
             std = np.full_like(mean, np.nan)
             std[self.history:] = out["std"]
+            if calibrated and self.calibration is not None and self.calibration.one_step:
+                std = self.calibration.one_step.std(std, self.STD_LEVEL)
         return self._frame(mean, std, index)
 
     @torch.no_grad()
@@ -229,10 +242,12 @@ def load_run(path: str | os.PathLike[str]) -> Model:
     """A trained run folder (or its checkpoint's folder) as a `Model` on the CPU.
 
     The weights come from the run's final checkpoint (``checkpoints/last.ckpt``), loaded
-    with ``weights_only=True``; the normalisation statistics travel inside it.
+    with ``weights_only=True``; the normalisation statistics travel inside it, and the
+    run's ``calibration.json`` (if any) is checked against that checkpoint and applied.
     """
     config, module, ckpt = _load_run(path)
-    return Model(module.net, config, Path(path), ckpt)
+    calibration = load_calibration(path, RunIdentity.of(config, ckpt))
+    return Model(module.net, config, Path(path), ckpt, calibration)
 
 
 def load_dataset(root: str | os.PathLike[str],
