@@ -154,8 +154,10 @@ def check_format(fmt: str) -> str:
         except ImportError:
             missing.append(name)
     if missing:
-        raise ExportError(f"format={fmt} needs {', '.join(missing)}, which is not installed: "
-                          f"pip install 'ustar[{EXTRA}]' (or pip install {' '.join(missing)})")
+        verb = "is" if len(missing) == 1 else "are"
+        raise ExportError(f"format={fmt} needs {', '.join(missing)}, which {verb} not "
+                          f"installed: pip install 'ustar[{EXTRA}]' (or pip install "
+                          f"{' '.join(missing)})")
     return suffix
 
 

@@ -92,6 +92,8 @@ class NextStatePredictor(nn.Module):
             JSBSim's recorded attitude about 200x closer than "heun", docs/physics.md).
     """
 
+    gate_fixed_flag: Tensor  # the buffer behind `gate_fixed`
+
     def __init__(self, dt: float, physics: dict[str, Any] | None = None,
                  encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
                  gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
