@@ -15,7 +15,9 @@ It writes the rollout interval keys of a single run (raw, each component alone a
 ``rollout_picp95_epistemic@...`` / ``_aleatoric``, and calibrated with a scale fitted on the
 val rollouts of the members' dataset) into ``SWEEP_DIR/ensemble/`` (``ensemble_<dataset>/``
 on another dataset, ``subset=.../`` for some subsets): ``metrics.json``, ``report.md``,
-``figures/`` and its own ``calibration.json``, which names the members' checkpoints.
+``figures/``; the calibration is ``SWEEP_DIR/ensemble/calibration.json`` whatever dataset
+is evaluated, fitted on the members' own val episodes, and names the members' checkpoints
+(seed and SHA-256: a moved sweep folder keeps it, other checkpoints are refused).
 """
 
 from __future__ import annotations
@@ -161,7 +163,8 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
     identity = {"variant": str(cfgs[0].name), "members": members}
     fit = None
     if c["method"] != "none":
-        fit = _load_fit(base / CALIBRATION_FILE, identity, settings, refit=bool(c["refit"]))
+        cal_file = Path(sweep_dir) / ENSEMBLE_DIR / CALIBRATION_FILE  # own data's val, always
+        fit = _load_fit(cal_file, identity, settings, refit=bool(c["refit"]))
         if fit is None:
             val = load_dataset(own_root, [FIT_SUBSET],
                                verify=bool(cfgs[0].data.get("verify", True))).episodes(FIT_SUBSET)
@@ -169,9 +172,8 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
                 "subset": FIT_SUBSET, "episodes": [e.id for e in val],
                 "data_root": str(own_root), "ensemble_particles": int(r["ensemble_particles"]),
                 "seed": int(r["seed"]), "start_every_s": float(r["start_every_s"])})
-            base.mkdir(parents=True, exist_ok=True)
-            atomic_write_json(base / CALIBRATION_FILE,
-                              {"version": VERSION, "ensemble": identity, "rollout": fit})
+            cal_file.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_json(cal_file, {"version": VERSION, "ensemble": identity, "rollout": fit})
     dataset = load_dataset(root, wanted, verify=bool(cfgs[0].data.get("verify", True)))
     state_std = nets[0].norm.state_std.double().cpu().numpy()
     ru = score_subsets(moments_of, {s: dataset.episodes(s) for s in wanted}, history, dt,
@@ -207,7 +209,13 @@ def _load_fit(path: Path, identity: dict[str, Any], settings: dict[str, Any],
             or not isinstance(obj.get("rollout"), dict):
         raise EnsembleError(f"{path} is not an ensemble calibration of version {VERSION}; "
                             "delete it or refit with evaluation.calibration.refit=true")
-    if obj.get("ensemble") != identity:
+    def members(ident: Any) -> Any:  # the checkpoints, wherever the sweep folder now is
+        if not isinstance(ident, dict) or not isinstance(ident.get("members"), list):
+            return None
+        return ident.get("variant"), [(m.get("seed"), m.get("checkpoint_sha256"))
+                                      for m in ident["members"] if isinstance(m, dict)]
+
+    if members(obj.get("ensemble")) != members(identity):
         raise EnsembleError(f"{path} was fitted for other members (variant, seeds or "
                             "checkpoints differ); refit it with "
                             "evaluation.calibration.refit=true (overwrites it) or remove it")
