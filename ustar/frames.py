@@ -74,15 +74,19 @@ def _rotate_position(x: Array, psi: Array, inverse: bool = False) -> Array:
     return with_ne(x, *ne, at=NORTH_INDEX)
 
 
-def heading_frame(states: Array, wind: Array) -> tuple[Array, Array]:
-    """States and wind of a history in the heading frame of its last (current) sample.
+def heading_frame(states: Array, wind: Array, reference: Array | None = None
+                  ) -> tuple[Array, Array]:
+    """States and wind of a history in the heading frame of its last (current) sample, or
+    of `reference`, a state (..., 12) that fixes the frame for every sample (the stateful
+    encoder's rollout start sample).
 
     Shapes: states (..., H, 12), wind (..., H, 3) -> the same shapes.
     """
     xp = _xp(states)
-    offset = xp.zeros_like(states[..., -1:, :])
-    offset[..., HEADING_RELATIVE] = states[..., -1:, HEADING_RELATIVE]
-    psi = states[..., -1:, PSI_INDEX]
+    ref = states[..., -1:, :] if reference is None else reference[..., None, :]
+    offset = xp.zeros_like(ref)
+    offset[..., HEADING_RELATIVE] = ref[..., HEADING_RELATIVE]
+    psi = ref[..., PSI_INDEX]
     rel = _rotate_position(states - offset, psi)
     return rel, with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
 

@@ -23,14 +23,15 @@ Inputs are normalised inside the module (statistics in buffers, saved in every c
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
+from ustar.data.inputs import input_width, model_modes, network_channels
 from ustar.data.normalization import Statistics
 from ustar.frames import apply_increment, heading_frame, ned_marginal_std
-from ustar.nn.encoders import encoder_spec
+from ustar.nn.encoders import GRUEncoder, encoder_spec
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
 from ustar.types import DYNAMIC, DYNAMIC_DIM, INPUT_DIM, PSI_INDEX, STATE_DIM, Prediction
@@ -76,6 +77,13 @@ def _mirror_gate_flag(module: nn.Module, incompatible_keys: Any) -> None:
     module._gate_fixed = bool(module.gate_fixed_flag)
 
 
+class StreamState(NamedTuple):
+    """What a stateful rollout carries between steps (`NextStatePredictor.advance`)."""
+
+    hidden: Tensor     # the encoder's hidden state (layers, B, hidden)
+    reference: Tensor  # the sample (B, 12) whose heading frame every input is expressed in
+
+
 class NextStatePredictor(nn.Module):
     """Predicts x_{k+1} from the history at k; see the module docstring for the variants.
 
@@ -90,6 +98,10 @@ class NextStatePredictor(nn.Module):
         lambda_init: initial value of the global physics coefficient (gated models).
         attitude_scheme: how `kinematic_step` integrates the Euler angles ("euler" matches
             JSBSim's recorded attitude about 200x closer than "heun", docs/physics.md).
+        inputs: the input modes trained on (``{states, wind}``, `ustar.data.inputs`; None:
+            clean states and true wind). They fix the input width (+1 ``held`` flag channel
+            when observed, -3 wind channels when withheld) and are recorded in the
+            checkpoint's hparams, so loading rebuilds the same network.
     """
 
     gate_fixed_flag: Tensor  # the buffer behind `gate_fixed`
@@ -97,7 +109,8 @@ class NextStatePredictor(nn.Module):
     def __init__(self, dt: float, physics: dict[str, Any] | None = None,
                  encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
                  gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
-                 lambda_init: float = 1.0, attitude_scheme: str = "euler") -> None:
+                 lambda_init: float = 1.0, attitude_scheme: str = "euler",
+                 inputs: dict[str, Any] | None = None) -> None:
         super().__init__()
         if physics is None and encoder is None:
             raise ValueError("a predictor needs a physics prior, an encoder, or both")
@@ -106,13 +119,14 @@ class NextStatePredictor(nn.Module):
                              "model.net.physics and model.net.encoder")
         self.dt = float(dt)
         self.attitude_scheme = attitude_scheme
+        self.inputs = model_modes(inputs)
         self.norm = Normalizer()
         self.physics = build(physics) if physics is not None else None
         self.encoder: nn.Module | None = None
         width = 0
         self.head: nn.Module | None = None
         if encoder is not None:
-            self.encoder = build(encoder_spec(encoder), in_features=INPUT_DIM)
+            self.encoder = build(encoder_spec(encoder), in_features=input_width(self.inputs))
             width = int(self.encoder.out_features)  # type: ignore[arg-type]
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM
@@ -159,25 +173,62 @@ class NextStatePredictor(nn.Module):
         """The global physics coefficient lambda (gated models)."""
         return None if self.log_lambda is None else self.log_lambda.exp()
 
-    def features(self, states: Tensor, controls: Tensor, wind: Tensor) -> Tensor:
-        """Normalised network input per history sample, in the heading frame (SPEC §2).
+    def features(self, states: Tensor, controls: Tensor, wind: Tensor,
+                 reference: Tensor | None = None) -> Tensor:
+        """Normalised network input per history sample, in the heading frame (SPEC §2) of
+        the last sample, or of `reference` (B, 12) (the stateful encoder's fixed frame).
 
         Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> (B, H, 19)
         """
-        rel, wind_h = heading_frame(states, wind)
+        rel, wind_h = heading_frame(states, wind, reference)
         x = torch.cat([rel, controls, wind_h], dim=-1)
-        return (x - self.norm.input_mean) / self.norm.input_std
+        return network_channels((x - self.norm.input_mean) / self.norm.input_std, states,
+                                self.inputs)
 
     def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
         """Next state from a history (physical units in and out).
 
         Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> mean (B, 12)
         """
-        x, c, w = states[:, -1], controls[:, -1], wind[:, -1]
-        extras: dict[str, Tensor] = {}
         feats = None
         if self.encoder is not None:
             feats = self.encoder(self.features(states, controls, wind))
+        return self._predict(feats, states[:, -1], controls[:, -1], wind[:, -1])
+
+    # -- incremental (stateful encoder) interface: what `rollout` drives -----------------
+    @property
+    def stateful(self) -> bool:
+        """Whether rollouts advance the encoder's state (`begin`/`advance`) instead of
+        re-encoding a sliding window (``model/encoder=gru_stateful``)."""
+        return bool(getattr(self.encoder, "stateful", False))
+
+    def begin(self, states: Tensor, controls: Tensor, wind: Tensor
+              ) -> tuple[Prediction, StreamState]:
+        """Encode a history once; the first prediction equals ``forward``'s.
+
+        The frame of every later sample stays that of this history's last sample (the
+        rollout's start), so the hidden state never has to be re-expressed.
+        Shapes: as ``forward``; the stream state carries the encoder's hidden state and the
+        reference sample (B, 12).
+        """
+        assert isinstance(self.encoder, GRUEncoder) and self.encoder.stateful
+        ref = states[:, -1]
+        feats, hidden = self.encoder.begin(self.features(states, controls, wind))
+        return (self._predict(feats, ref, controls[:, -1], wind[:, -1]),
+                StreamState(hidden, ref))
+
+    def advance(self, stream: StreamState, x: Tensor, c: Tensor, w: Tensor
+                ) -> tuple[Prediction, StreamState]:
+        """Append one sample (state x (B, 12), its controls c (B, 4) and wind w (B, 3)) and
+        predict the next state: one GRU step, no re-encoding."""
+        assert isinstance(self.encoder, GRUEncoder)
+        f = self.features(x[:, None], c[:, None], w[:, None], stream.reference)[:, 0]
+        feats, hidden = self.encoder.advance(f, stream.hidden)
+        return self._predict(feats, x, c, w), StreamState(hidden, stream.reference)
+
+    def _predict(self, feats: Tensor | None, x: Tensor, c: Tensor, w: Tensor) -> Prediction:
+        """The next state from the encoder's features and the current sample (x, c, w)."""
+        extras: dict[str, Tensor] = {}
         if self.physics is None:  # data-driven: increments of all 12 states, heading frame
             assert self.head is not None and feats is not None
             delta = self.norm.delta_mean + self.head(feats) * self.norm.delta_std

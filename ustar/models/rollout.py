@@ -6,6 +6,11 @@ by one sample: nothing is copied. With autograd (rollout training) the window is
 concatenation, because writing predictions into a buffer that earlier steps read would break
 back-propagation through the rollout.
 
+A stateful net (``net.stateful``, ``model/encoder=gru_stateful``) is driven through its
+incremental interface instead: ``net.begin`` encodes the history once and ``net.advance``
+takes one encoder step per sample fed back, all inputs in the frame of the start sample, so a
+K-step rollout costs O(H + K) encoder steps, not O(H K). Callers see no difference.
+
 Trajectory sampling (`sample_rollout`, PETS-style propagation) is the same loop with a
 generator: each of N particles per start draws its next state from the Gaussian head,
 ``x + std * eps``, and feeds that draw back, so the particles spread as the errors of the
@@ -61,15 +66,22 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     stds: list[Tensor] = []
     fed: list[Tensor] = []
     extras: dict[str, list[Tensor]] = {k: [] for k in keep}
+    stateful = bool(getattr(net, "stateful", False))
     buffer = None
-    if not torch.is_grad_enabled():
+    if not torch.is_grad_enabled() and not stateful:
         buffer = states.new_empty(B, H + steps, S)
         buffer[:, :H] = states
-    window = states
+    window, stream, nxt = states, None, states[:, -1]
     for j in range(steps):
-        if buffer is not None:
-            window = buffer[:, j:j + H]
-        pred = net(window, controls[:, j:j + H], wind[:, j:j + H])
+        if stateful and j == 0:  # encode the history once ...
+            pred, stream = net.begin(states, controls[:, :H], wind[:, :H])  # type: ignore[attr-defined]
+        elif stateful:  # ... then one encoder step per sample fed back
+            pred, stream = net.advance(stream, nxt, controls[:, H - 1 + j],  # type: ignore[attr-defined]
+                                       wind[:, H - 1 + j])
+        else:
+            if buffer is not None:
+                window = buffer[:, j:j + H]
+            pred = net(window, controls[:, j:j + H], wind[:, j:j + H])
         means.append(pred.mean)
         if pred.std is not None:
             stds.append(pred.std)
@@ -87,6 +99,8 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
                               device=nxt.device)
             nxt = nxt + pred.std * eps
             fed.append(nxt)
+        if stateful:
+            continue
         if buffer is not None:
             buffer[:, H + j] = nxt
         else:

@@ -13,19 +13,42 @@ from torch import Tensor, nn
 
 
 class GRUEncoder(nn.Module):
-    """A GRU over the history; the last hidden state is the feature (the default encoder)."""
+    """A GRU over the history; the last hidden state is the feature (the default encoder).
+
+    ``stateful=True`` (``model/encoder=gru_stateful``) lets a rollout encode the history once
+    (`begin`) and then advance the hidden state by one GRU step per predicted sample
+    (`advance`): O(H + K) for a K-step rollout instead of the window path's O(H K). The
+    predictor then feeds every sample in one fixed frame (the rollout's start sample), see
+    `NextStatePredictor.begin`. The weights are the same either way: the flag changes only
+    how a rollout drives them, never the one-step prediction.
+    """
+
+    #: whether this encoder can advance its state one sample at a time
+    can_be_stateful = True
 
     def __init__(self, in_features: int, hidden: int = 128, layers: int = 1,
-                 dropout: float = 0.0) -> None:
+                 dropout: float = 0.0, stateful: bool = False) -> None:
         super().__init__()
         self.gru = nn.GRU(in_features, hidden, num_layers=layers, batch_first=True,
                           dropout=dropout if layers > 1 else 0.0)
         self.out_features = hidden
+        self.stateful = bool(stateful)
 
     def forward(self, x: Tensor) -> Tensor:
         """Shapes: x (B, H, F) -> (B, hidden)."""
         _, h = self.gru(x)  # h (layers, B, hidden)
         return h[-1]
+
+    def begin(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Encode a whole sequence once. Shapes: x (B, H, F) -> feature (B, hidden), hidden
+        state (layers, B, hidden)."""
+        _, h = self.gru(x)
+        return h[-1], h
+
+    def advance(self, x: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+        """One more sample. Shapes: x (B, F), h (layers, B, hidden) -> as `begin`."""
+        _, h = self.gru(x[:, None], h)
+        return h[-1], h
 
 
 class TCNEncoder(nn.Module):
@@ -146,6 +169,21 @@ ENCODERS: dict[str, type[nn.Module]] = {
 #: The ``_target_`` of each registered encoder (the config check accepts only these).
 ENCODER_TARGETS: tuple[str, ...] = tuple(f"{c.__module__}.{c.__qualname__}"
                                          for c in ENCODERS.values())
+
+
+def check_stateful(spec: dict[str, object]) -> str | None:
+    """Why an encoder spec asking for ``stateful: true`` cannot have it, or None if it can
+    (or does not ask). Only encoders with ``can_be_stateful`` step one sample at a time."""
+    if not spec.get("stateful"):
+        return None
+    cls = {t: c for t, c in zip(ENCODER_TARGETS, ENCODERS.values())}.get(str(spec.get("_target_")))
+    if cls is not None and getattr(cls, "can_be_stateful", False):
+        return None
+    able = [n for n, c in ENCODERS.items() if getattr(c, "can_be_stateful", False)]
+    return (f"model.net.encoder.stateful=true needs an encoder that advances its state one "
+            f"sample at a time ({'|'.join(able)}), but model.net.encoder._target_ is "
+            f"{spec.get('_target_')!r}, which re-encodes its whole window; use "
+            "model/encoder=gru_stateful, or drop model.net.encoder.stateful")
 
 
 def encoder_spec(spec: dict[str, object]) -> dict[str, object]:

@@ -1,0 +1,110 @@
+"""The stateful GRU encoder (issue 11, section 1): exactness of the incremental path, the
+rollouts that use it, E5s training and the config error."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import Tensor, nn
+
+from ustar.cli.train import ConfigError, run, validate
+from ustar.data.episodes import load_dataset
+from ustar.data.normalization import fit_statistics
+from ustar.lit.dynamics import DynamicsModule
+from ustar.models.predictor import NextStatePredictor
+from ustar.models.rollout import rollout, sample_rollout
+from ustar.utils.build import build
+
+
+@pytest.fixture
+def e5s(cfg, tiny_root: Path) -> tuple[NextStatePredictor, Tensor, Tensor, Tensor]:
+    """An untrained E5s predictor normalised on the tiny data, and up to 3 test episodes' records
+    (states, controls, wind) as float tensors."""
+    c = cfg("experiment=E5s")
+    torch.manual_seed(0)
+    module: DynamicsModule = build(c.model)
+    data = load_dataset(str(tiny_root), ["train", "test"])
+    module.net.norm.set(fit_statistics(data.episodes("train"), int(c.data.history)))
+    eps = data.episodes("test")[:3]
+    n = min(len(e.states) for e in eps)
+    stack = lambda k: torch.from_numpy(np.stack([getattr(e, k)[:n] for e in eps])).float()  # noqa: E731
+    return module.net.eval(), stack("states"), stack("controls"), stack("wind")
+
+
+def test_advancing_the_hidden_state_equals_encoding_the_grown_sequence() -> None:
+    from ustar.nn.encoders import GRUEncoder
+
+    torch.manual_seed(0)
+    enc = GRUEncoder(19, hidden=16, layers=2, stateful=True)
+    x = torch.randn(4, 30, 19)
+    feat, h = enc.begin(x[:, :10])
+    for k in range(10, 30):
+        feat, h = enc.advance(x[:, k], h)
+        whole, h_whole = enc.begin(x[:, :k + 1])
+        assert torch.allclose(feat, whole, atol=1e-6) and torch.allclose(h, h_whole, atol=1e-6)
+    assert torch.equal(enc(x), enc.begin(x)[0])  # forward is the same one pass
+
+
+def test_stateful_rollout_equals_a_naive_loop_in_the_start_frame(e5s) -> None:
+    net, states, controls, wind = e5s
+    H, K = 50, 30
+    assert net.stateful
+    with torch.no_grad():
+        out = rollout(net, states[:, :H], controls, wind, K)
+        ref = states[:, H - 1]
+        grown = states[:, :H]
+        for j in range(K):  # re-encode the whole grown sequence, every sample in ref's frame
+            feats = net.encoder(net.features(grown, controls[:, :H + j], wind[:, :H + j], ref))
+            pred = net._predict(feats, grown[:, -1], controls[:, H - 1 + j], wind[:, H - 1 + j])
+            assert torch.allclose(out["mean"][:, j], pred.mean, rtol=1e-5, atol=1e-4)
+            assert torch.allclose(out["std"][:, j], pred.std, rtol=1e-5, atol=1e-6)
+            grown = torch.cat([grown, pred.mean[:, None]], dim=1)
+        # the first step is the one-step prediction, and that one is the window encoder's
+        one = net(states[:, :H], controls[:, :H], wind[:, :H])
+        assert torch.equal(out["mean"][:, 0], one.mean)
+        net.encoder.stateful = False
+        window = rollout(net, states[:, :H], controls, wind, K)["mean"]
+        assert torch.equal(window[:, 0], one.mean)
+        assert not torch.equal(window, out["mean"])  # the frames differ after step 1
+    # with autograd (rollout training) the stateful path gives the same numbers
+    net.encoder.stateful = True
+    trained = rollout(net, states[:, :H], controls, wind, 5)["mean"]
+    assert torch.allclose(trained.detach(), out["mean"][:, :5], atol=1e-5)
+    trained.sum().backward()
+    assert all(math.isfinite(float(p.grad.abs().sum())) for p in net.encoder.parameters())
+
+
+class ZeroStd(nn.Module):
+    """A variance head that predicts std 0 (heading-frame scale: its output times delta_std)."""
+
+    def forward(self, feats: Tensor) -> Tensor:
+        return torch.zeros(feats.shape[0], 12)
+
+
+def test_zero_variance_sampling_equals_the_deterministic_stateful_rollout(e5s) -> None:
+    net, states, controls, wind = e5s
+    net.variance = ZeroStd()
+    with torch.no_grad():
+        samples = sample_rollout(net, states[:, :50], controls, wind, 20, particles=4,
+                                 generator=torch.Generator().manual_seed(0))
+        rep = lambda x: x.repeat_interleave(4, dim=0)  # noqa: E731  the same B * N rows
+        det = rollout(net, rep(states[:, :50]), rep(controls), rep(wind), 20)["mean"]
+    assert torch.equal(samples, det.view(len(states), 4, 20, 12))
+
+
+def test_e5s_trains_at_smoke_budget(cfg) -> None:
+    metrics = run(cfg("experiment=E5s"))
+    assert 0 < metrics["val/one_step_rmse"] < 10.0 and math.isfinite(metrics["test/one_step_rmse"])
+
+
+@pytest.mark.parametrize("overrides", [
+    ("experiment=E5s", "model.net.encoder._target_=ustar.nn.encoders.TransformerEncoder"),
+    ("experiment=E5", "model/encoder=tcn", "+model.net.encoder.stateful=true"),
+])
+def test_stateful_with_an_encoder_that_cannot_be_is_a_config_error(cfg, overrides) -> None:
+    with pytest.raises(ConfigError, match="stateful=true needs an encoder that advances"):
+        validate(cfg(*overrides))
