@@ -6,13 +6,11 @@ Kept apart from the Hydra entry point so tests call `run(cfg)` on a composed con
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import hydra
 import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
@@ -21,7 +19,6 @@ from omegaconf.errors import InterpolationResolutionError
 
 from ustar import runs
 from ustar.callbacks.stage_schedule import StageSchedule
-from ustar.cli.app import command, hydra_output_dir, quote_path_arguments, user_errors
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import (
     atomic_write_json,
@@ -29,8 +26,6 @@ from ustar.data.episodes import (
     is_from_manifest,
     resolve_generator,
 )
-from ustar.data.generate import CONF_DIR
-from ustar.data.own import split_folder
 from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -161,17 +156,7 @@ def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
 def check_dataset_config(cfg: DictConfig) -> None:
     """Refuse a dataset folder made with another data.generator config before any work,
     and replace ``data.generator=from_manifest`` by the config the folder records, so that
-    the checks below and the run's config.yaml see the config of the data trained on.
-
-    Own flights (``data=px4``, ``data=own``: a ``data.split`` config) have no generator:
-    ``data.root`` becomes the folder of the split of that folder, which the run records
-    (``data.source`` keeps the folder split; `ustar.data.own`)."""
-    if "split" in cfg.data:
-        if cfg.data.get("split") is not None and cfg.data.get("source") is None:
-            split = to_plain(cfg.data.split)
-            cfg.data.source = str(Path(str(cfg.data.root)).expanduser().resolve())
-            cfg.data.root = str(split_folder(cfg.data.source, split, cfg.data.get("split_root")))
-        return
+    the checks below and the run's config.yaml see the config of the data trained on."""
     generator = to_plain(cfg.data.generator)
     try:
         root = str(cfg.data.root)
@@ -211,10 +196,10 @@ def validate(cfg: DictConfig) -> Plan:
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
-    gen = cfg.data.get("generator")  # own flights: checked on the episodes when loaded
+    gen = cfg.data.generator
+    samples = round(float(gen.episode_s) / float(gen.dt)) + 1
     horizon = schedule.max_horizon if schedule is not None else 1
-    samples = None if gen is None else round(float(gen.episode_s) / float(gen.dt)) + 1
-    if samples is not None and int(cfg.data.history) + horizon > samples:
+    if int(cfg.data.history) + horizon > samples:
         raise ConfigError(f"history {cfg.data.history} + rollout horizon {horizon} needs "
                           f"{int(cfg.data.history) + horizon} samples, but an episode of "
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
@@ -242,8 +227,7 @@ def load_weights(module: DynamicsModule, path: Path) -> None:
 def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
     """The data module of `cfg` serving `horizon` training targets."""
     spec = to_plain(cfg.data)
-    if "split" not in spec:  # generated data: its time step is the generator's, checked there
-        spec.pop("dt")
+    spec.pop("dt")
     spec.update(horizon=horizon, seed=int(cfg.seed))
     return build(spec)
 
@@ -251,8 +235,6 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
     plan = validate(cfg)
-    # stored absolute, so the run folder works from any directory (eval.py, ustar.load_run)
-    cfg.data.root = str(Path(str(cfg.data.root)).expanduser().resolve())
     schedule = plan.schedule
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -269,7 +251,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if plan.init is not None:
         log.info("starting from the weights of %s", plan.init)
         load_weights(module, plan.init)
-        module.net.norm.set(datamodule.stats)  # fitted on this run's own train episodes
 
     callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
     if schedule is not None:
@@ -311,29 +292,3 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         metrics.update(evaluated)  # the protocol's values (every window) win
         atomic_write_json(out / runs.METRICS_FILE, metrics)
     return metrics
-
-
-#: Arguments that name files or folders, quoted before Hydra parses them (job folders hold
-#: ``=`` and ``,``; `ustar.cli.app.quote_path_arguments`).
-PATH_ARGUMENTS = ("ckpt_path", "init_from", "data.root")
-
-
-def train(cfg: DictConfig) -> float:
-    """The Hydra task: `run`, reported by `user_errors`; returns ``optimized_metric`` (a
-    validation score, never a test one) for sweepers such as Optuna.
-
-    A config error leaves no run folder behind (Hydra's own files are removed with it).
-    """
-    out = hydra_output_dir()
-    again = " ".join(a for a in sys.argv[1:] if not a.startswith("ckpt_path="))
-    with user_errors(f"`{command()} {again} ckpt_path={out}` resumes from the last "
-                     "finished epoch", discard=out):
-        metrics = run(cfg)
-    return float(metrics.get(str(cfg.optimized_metric), float("nan")))
-
-
-def main() -> Any:
-    """``python train.py`` and ``ustar-train`` (conf/train.yaml)."""
-    sys.argv = quote_path_arguments(sys.argv, PATH_ARGUMENTS)
-    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
-    return app(train)()
