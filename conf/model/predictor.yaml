@@ -13,6 +13,7 @@ net:
   head: {hidden: 128, layers: 1}
   lambda_init: 1.0     # global physics coefficient of gated models (SPEC §3: initialised at 1)
   attitude_scheme: euler  # kinematic_step: euler matches JSBSim's attitude ~200x closer than heun
+  inputs: {states: "${data.inputs.states}", wind: "${data.inputs.wind}"}  # fix the input width (ustar/data/inputs.py)
 optimizer:
   _target_: torch.optim.AdamW
   lr: 1.0e-3

@@ -28,6 +28,7 @@ from ustar.data.episodes import (
     check_dataset,
     resolve_generator,
 )
+from ustar.data.inputs import InputModes, input_modes, require_observed
 from ustar.data.normalization import Statistics, fit_statistics
 from ustar.data.windows import WindowDataset, identity_collate
 
@@ -54,6 +55,10 @@ class FlightDataModule(L.LightningDataModule):
         train_subset, val_subset, test_subset: subset names of the split.
         generate_workers: processes for generation (None: all cores).
         verify: check every file's SHA-256 against the manifest on load.
+        inputs: what the history windows hold (``data.inputs``: states clean|observed, wind
+            true|estimated|withheld, wind_estimate; `ustar.data.inputs`); None: clean
+            states and the true wind. The targets are always the clean states; the
+            normalisation is fitted on the clean training episodes in every mode.
     """
 
     def __init__(self, root: str, generator: dict[str, Any] | None = None, history: int = 50,
@@ -61,10 +66,11 @@ class FlightDataModule(L.LightningDataModule):
                  train_stride: int = 1, eval_stride: int = 1, seed: int = 0,
                  train_subset: str = "train", val_subset: str = "val",
                  test_subset: str = "test", generate_workers: int | None = None,
-                 verify: bool = True) -> None:
+                 verify: bool = True, inputs: dict[str, Any] | None = None) -> None:
         super().__init__()
         if history < 1 or horizon < 1:
             raise ValueError(f"data.history={history} and data.horizon={horizon} must be >= 1")
+        self.inputs: InputModes = input_modes(inputs)  # refused before any data work
         self.root = Path(root)
         self.generator = generator
         self.history, self.horizon = history, horizon
@@ -101,6 +107,9 @@ class FlightDataModule(L.LightningDataModule):
         from ustar.data.episodes import load_dataset
 
         self.dataset = load_dataset(self.root, verify=self.verify)
+        if self.inputs.states == "observed":
+            for subset, episodes in self.dataset.by_subset.items():
+                require_observed(episodes, f"{self.root}/{subset}")
         train = self.episodes("train")
         if self.stats is None:  # a checkpoint's statistics win over refitting
             self.stats = fit_statistics(train, self.history)
@@ -122,8 +131,10 @@ class FlightDataModule(L.LightningDataModule):
 
     # -- loaders --------------------------------------------------------------------------
     def windows(self, name: str, horizon: int = 1, stride: int = 1) -> WindowDataset:
-        """Windows of a split role or subset."""
-        return WindowDataset(self.episodes(name), self.history, horizon, stride)
+        """Windows of a split role or subset, holding the `inputs` of this module."""
+        assert self.dataset is not None
+        return WindowDataset(self.episodes(name), self.history, horizon, stride,
+                             self.inputs, int(self.dataset.manifest.get("seed") or 0))
 
     def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None) -> DataLoader:
         """Batches of `data`, shuffled by the `shuffle` stream when one is given.

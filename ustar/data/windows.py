@@ -3,6 +3,8 @@
 No window is ever materialised: the dataset holds each subset's episodes concatenated into
 one (N, 19) float tensor [states | controls | wind] and a table of valid window ends. A
 batch is a single gather ``base[start + arange(H + K)]``; single items are slices (views).
+In a realistic input mode (`ustar.data.inputs`) the states and wind columns hold what the
+network reads and 12 more columns the clean states, the targets: (N, 31).
 """
 
 from __future__ import annotations
@@ -16,12 +18,22 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from ustar.data.episodes import Episode
-from ustar.types import CONTROL_DIM, STATE_DIM, Window
+from ustar.data.inputs import InputModes, episode_inputs
+from ustar.types import CONTROL_DIM, INPUT_DIM, STATE_DIM, Window
 
 
-def stack_episodes(episodes: Sequence[Episode]) -> tuple[Tensor, Tensor]:
-    """Concatenate episodes into one (N, 19) float32 tensor and their start offsets (E+1,)."""
-    arrays = [np.concatenate([e.states, e.controls, e.wind], axis=1) for e in episodes]
+def stack_episodes(episodes: Sequence[Episode], inputs: InputModes | None = None,
+                   seed: int = 0) -> tuple[Tensor, Tensor]:
+    """Concatenate episodes into one float32 tensor and their start offsets (E+1,).
+
+    Columns: [states | controls | wind] (N, 19) with the default inputs; otherwise
+    [input states | controls | input wind | clean states] (N, 31), `seed` the dataset's.
+    """
+    if inputs is None or inputs.default:
+        arrays = [np.concatenate([e.states, e.controls, e.wind], axis=1) for e in episodes]
+    else:
+        arrays = [np.concatenate([s, e.controls, w, e.states], axis=1)
+                  for e in episodes for s, w in [episode_inputs(e, inputs, seed)]]
     offsets = np.cumsum([0] + [len(a) for a in arrays])
     base = torch.from_numpy(np.concatenate(arrays).astype(np.float32))
     return base, torch.from_numpy(offsets)
@@ -38,10 +50,13 @@ class WindowDataset(Dataset):
         history: H.
         horizon: K, the number of future targets served.
         stride: keep every `stride`-th window (1 = all).
+        inputs: what the history holds (None: clean states, true wind); the targets are
+            always the clean states.
+        seed: the dataset's seed (its manifest's), for the estimated wind.
     """
 
     def __init__(self, episodes: Sequence[Episode], history: int, horizon: int,
-                 stride: int = 1) -> None:
+                 stride: int = 1, inputs: InputModes | None = None, seed: int = 0) -> None:
         if not episodes:
             raise ValueError("WindowDataset needs at least one episode")
         shortest = min(e.length for e in episodes)
@@ -51,7 +66,10 @@ class WindowDataset(Dataset):
                              "longer episodes")
         self.history, self.horizon = history, horizon
         self.episode_ids = [e.id for e in episodes]
-        self.base, offsets = stack_episodes(episodes)
+        self.base, offsets = stack_episodes(episodes, inputs, seed)
+        # the clean target states: the first columns, or the last 12 in a realistic mode
+        self._target = slice(INPUT_DIM, None) if self.base.shape[1] > INPUT_DIM else (
+            slice(0, STATE_DIM))
         # window start s: rows s .. s+H+K-1 all lie inside one episode
         starts = [torch.arange(int(a), int(b) - history - horizon + 1, stride)
                   for a, b in itertools.pairwise(offsets.tolist())]
@@ -74,13 +92,13 @@ class WindowDataset(Dataset):
         rows = self.base[self.starts[index][:, None] + self._steps]
         return self._split(rows, self.window_episode[index])
 
-    def _split(self, rows: Tensor, episode: Tensor) -> Window:  # rows (B, H+K, 19)
+    def _split(self, rows: Tensor, episode: Tensor) -> Window:  # rows (B, H+K, 19 or 31)
         H = self.history
         return Window(
             states=rows[:, :H, :STATE_DIM],
             controls=rows[:, :-1, STATE_DIM:STATE_DIM + CONTROL_DIM],
-            wind=rows[:, :-1, STATE_DIM + CONTROL_DIM:],
-            future=rows[:, H:, :STATE_DIM],
+            wind=rows[:, :-1, STATE_DIM + CONTROL_DIM:INPUT_DIM],
+            future=rows[:, H:, self._target],
             episode=episode,
         )
 
