@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 import torch
 from torch import Tensor, nn
 
+from ustar.data.inputs import input_width, model_modes, network_channels
 from ustar.data.normalization import Statistics
 from ustar.frames import apply_increment, heading_frame, ned_marginal_std
 from ustar.nn.encoders import GRUEncoder, encoder_spec
@@ -97,6 +98,10 @@ class NextStatePredictor(nn.Module):
         lambda_init: initial value of the global physics coefficient (gated models).
         attitude_scheme: how `kinematic_step` integrates the Euler angles ("euler" matches
             JSBSim's recorded attitude about 200x closer than "heun", docs/physics.md).
+        inputs: the input modes trained on (``{states, wind}``, `ustar.data.inputs`; None:
+            clean states and true wind). They fix the input width (+1 ``held`` flag channel
+            when observed, -3 wind channels when withheld) and are recorded in the
+            checkpoint's hparams, so loading rebuilds the same network.
     """
 
     gate_fixed_flag: Tensor  # the buffer behind `gate_fixed`
@@ -104,7 +109,8 @@ class NextStatePredictor(nn.Module):
     def __init__(self, dt: float, physics: dict[str, Any] | None = None,
                  encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
                  gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
-                 lambda_init: float = 1.0, attitude_scheme: str = "euler") -> None:
+                 lambda_init: float = 1.0, attitude_scheme: str = "euler",
+                 inputs: dict[str, Any] | None = None) -> None:
         super().__init__()
         if physics is None and encoder is None:
             raise ValueError("a predictor needs a physics prior, an encoder, or both")
@@ -113,13 +119,14 @@ class NextStatePredictor(nn.Module):
                              "model.net.physics and model.net.encoder")
         self.dt = float(dt)
         self.attitude_scheme = attitude_scheme
+        self.inputs = model_modes(inputs)
         self.norm = Normalizer()
         self.physics = build(physics) if physics is not None else None
         self.encoder: nn.Module | None = None
         width = 0
         self.head: nn.Module | None = None
         if encoder is not None:
-            self.encoder = build(encoder_spec(encoder), in_features=INPUT_DIM)
+            self.encoder = build(encoder_spec(encoder), in_features=input_width(self.inputs))
             width = int(self.encoder.out_features)  # type: ignore[arg-type]
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM
@@ -175,7 +182,8 @@ class NextStatePredictor(nn.Module):
         """
         rel, wind_h = heading_frame(states, wind, reference)
         x = torch.cat([rel, controls, wind_h], dim=-1)
-        return (x - self.norm.input_mean) / self.norm.input_std
+        return network_channels((x - self.norm.input_mean) / self.norm.input_std, states,
+                                self.inputs)
 
     def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
         """Next state from a history (physical units in and out).
