@@ -26,7 +26,8 @@ def tiny_batch(tiny_root: Path):
 
 
 def test_there_are_eight_experiments() -> None:
-    assert [f"E{i}" for i in range(1, 9)] == EXPERIMENTS
+    # the paper's eight; variants of them carry a suffix (E5s: E5 with the stateful encoder)
+    assert [f"E{i}" for i in range(1, 9)] == [e for e in EXPERIMENTS if e[1:].isdigit()]
 
 
 @pytest.mark.jsbsim  # the prior-accuracy check at the end needs a real aircraft's data
