@@ -8,10 +8,12 @@ defaults:
   - schedule: two_stage
   - trainer: default
   - callbacks: default
+  - logger: tensorboard   # logger=csv|wandb|mlflow (conf/logger/)
   - budget: full
   - evaluation: default
   - experiment: null
   - sweep: null
+  - hparams_search: null  # hparams_search=E3_optuna -m: an Optuna search (docs/training.md)
   - override hydra/job_logging: default
 
 name: default          # set by each experiment; names the run folder
@@ -22,6 +24,11 @@ torch_threads: null    # CPU threads per job (null: torch's default); 1 under pa
 ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpoints/last.ckpt)
 init_from: null        # start from another run's weights (E8: an E7 run folder, checkpoint, or E7 sweep folder)
 init_required: null    # set by experiments that must start from another (E8: E7)
+optimized_metric: val/one_step_rmse  # what train.py returns to a sweeper (Optuna): a val/ key of metrics.json, never test/
+# what the loggers record at the end as the run's hyperparameters (TensorBoard's HPARAMS
+# view) and the headline results next to them (keys of metrics.json; absent ones skipped)
+hparams_keys: [name, seed, model.net, model.optimizer, schedule.stages, budget, data.history, data.batch_size]
+hparams_metrics: [val/one_step_rmse, test/one_step_rmse, test/rollout_rmse@5s, test/rollout_pos_rmse_m, test/picp95, test/nll]
 
 hydra:
   run:

@@ -16,6 +16,8 @@ one optimizer is built once and frozen parameters keep ``grad=None``.
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Collection
 from typing import Any
 
 import lightning as L
@@ -24,6 +26,8 @@ from ustar.lit.dynamics import GROUPS, DynamicsModule
 
 ALIASES = {"all": GROUPS, "mean": tuple(g for g in GROUPS if g != "variance")}
 STAGE_KEYS = {"name", "epochs", "train", "loss", "horizon", "lr_scale", "gate_fixed"}
+
+log = logging.getLogger(__name__)
 
 
 def scaled_epochs(epochs: int, scale: float) -> int:
@@ -68,6 +72,21 @@ class StageSchedule(L.Callback):
         self.epoch_scale = float(epoch_scale)
         self.epochs = [scaled_epochs(int(s["epochs"]), self.epoch_scale) for s in stages]
         self.applied: list[int] = []
+        self.announced: int | None = None  # the stage whose start this process logged
+
+    def describe(self, index: int, present: Collection[str] = GROUPS) -> str:
+        """One line on stage `index`: its epochs, what trains (of the `present` parameter
+        groups), its losses, horizon and lr."""
+        stage = self.stages[index]
+        first = sum(self.epochs[:index])
+        trains = sorted({g for t in stage.get("train", ["all"]) for g in ALIASES.get(t, (t,))
+                         if g in present})
+        losses = ", ".join(f"{k} {float(v):g}" for k, v in stage["loss"].items())
+        gate = ", gate fixed" if stage.get("gate_fixed") else ""
+        return (f"stage {index + 1}/{len(self.stages)} ({stage.get('name')}): epochs "
+                f"{first}-{first + self.epochs[index] - 1}, trains {', '.join(trains)}; "
+                f"loss {losses}; horizon {int(stage.get('horizon', 1))}, lr x"
+                f"{float(stage.get('lr_scale', 1.0)):g}{gate}")
 
     @property
     def total_epochs(self) -> int:
@@ -124,6 +143,10 @@ class StageSchedule(L.Callback):
         index = self.apply(pl_module, trainer.current_epoch)
         if not self.applied or self.applied[-1] != index:
             self.applied.append(index)
+        if self.announced != index:  # a stage starts (or a resumed run picks it up)
+            self.announced = index
+            present = [g for g, p in pl_module.parameter_groups().items() if p]
+            log.info("%s", self.describe(index, present))
         pl_module.log("train/stage", float(index + 1), on_step=False, on_epoch=True)
         pl_module.log("train/horizon", float(pl_module.horizon), on_step=False, on_epoch=True)
 

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from ustar.data.episodes import hydra_string
 from ustar.errors import UserError
 
 #: Exit status for a user error (bad config, path or file).
@@ -23,6 +24,31 @@ USER_ERROR_STATUS = 2
 INTERRUPTED_STATUS = 130
 #: What Hydra writes into a job's folder before the app runs: its config copies and the log.
 HYDRA_DIR = ".hydra"
+
+
+def command() -> str:
+    """How this app was started, for the hints it prints: ``python train.py`` (a script) or
+    ``ustar-train`` (a console script)."""
+    prog = Path(sys.argv[0]).name
+    return f"python {prog}" if prog.endswith(".py") else prog
+
+
+def quote_path_arguments(argv: list[str], keys: tuple[str, ...]) -> list[str]:
+    """`argv` with each ``KEY=VALUE`` of `keys` whose value is a path quoted for Hydra.
+
+    Hydra multirun job folders hold ``=`` and ``,`` (``budget=quick,experiment=E5,seed=42``),
+    which Hydra's override parser reads as a sweep or a syntax error; such a value is quoted
+    (``run='...'``) when it names an existing path or holds ``=``. Values already quoted, and
+    plain ones (``run=A,B`` under ``-m`` sweeps over folders), are left as they are.
+    """
+    out = []
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if (eq and key.lstrip("+~") in keys and value and value[0] not in "'\""
+                and ("=" in value or Path(value).expanduser().exists())):
+            arg = f"{key}={hydra_string(value)}"
+        out.append(arg)
+    return out
 
 
 def hydra_output_dir() -> Path:

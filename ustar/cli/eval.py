@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 from typing import Any
 
+import hydra
 from omegaconf import DictConfig
 
+from ustar.cli.app import quote_path_arguments, user_errors
 from ustar.data.episodes import MANIFEST
+from ustar.data.generate import CONF_DIR
 from ustar.errors import ConfigError
 from ustar.utils.build import allow_target, to_plain
 
@@ -60,10 +64,29 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
                           f"make it first: {made_by}")
     # a partial evaluation gets its own folder, so subset sweeps never collide; another
     # dataset gets RUN_DIR/eval_<its folder name>/, never taken for the run's own results
-    out = evaluation_dir(cfg.run, data_root, subsets if cfg.get("subset") is not None else None)
+    out = evaluation_dir(cfg.run, data_root, subsets if cfg.get("subset") is not None else None,
+                         inputs=settings.get("inputs"))
     if cfg.checkpoint != "last":  # another model than the run's final one: its own folder
         out = out / f"checkpoint={cfg.checkpoint}"
     metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out,
                            checkpoint=str(cfg.checkpoint))
     print(f"evaluation written to {out} (report.md, metrics.json, figures/)")
     return metrics
+
+
+#: Arguments that name folders or files, quoted before Hydra parses them (multirun job
+#: folders hold ``=`` and ``,``; `ustar.cli.app.quote_path_arguments`).
+PATH_ARGUMENTS = ("run", "aggregate", "ensemble", "data.root")
+
+
+def evaluate(cfg: DictConfig) -> None:
+    """The Hydra task: `main_eval`, reported by `user_errors`."""
+    with user_errors("rerun the same command (every file is written atomically)"):
+        main_eval(cfg)
+
+
+def main() -> Any:
+    """``python eval.py`` and ``ustar-eval`` (conf/eval.yaml)."""
+    sys.argv = quote_path_arguments(sys.argv, PATH_ARGUMENTS)
+    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
+    return app(evaluate)()

@@ -5,12 +5,16 @@ Kept apart from the Hydra entry point so tests call `run(cfg)` on a composed con
 
 from __future__ import annotations
 
+import importlib.util
 import logging
+import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import hydra
 import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
@@ -19,6 +23,7 @@ from omegaconf.errors import InterpolationResolutionError
 
 from ustar import runs
 from ustar.callbacks.stage_schedule import StageSchedule
+from ustar.cli.app import command, hydra_output_dir, quote_path_arguments, user_errors
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import (
     atomic_write_json,
@@ -26,6 +31,7 @@ from ustar.data.episodes import (
     is_from_manifest,
     resolve_generator,
 )
+from ustar.data.generate import CONF_DIR
 from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -173,6 +179,11 @@ def check_dataset_config(cfg: DictConfig) -> None:
 def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
     check_integers(cfg)
+    check_loggers(cfg)
+    if not str(cfg.optimized_metric).startswith("val/"):  # test data are for reporting only
+        raise ConfigError(f"optimized_metric={cfg.optimized_metric}: a sweep may only optimise "
+                          "a validation score; choose a val/ key of metrics.json "
+                          "(val/one_step_rmse)")
     check_dataset_config(cfg)
     encoder = cfg.model.net.get("encoder")
     if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
@@ -235,6 +246,8 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
     plan = validate(cfg)
+    # stored absolute, so the run folder works from any directory (eval.py, ustar.load_run)
+    cfg.data.root = str(Path(str(cfg.data.root)).expanduser().resolve())
     schedule = plan.schedule
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -257,9 +270,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         callbacks.insert(0, schedule)
     trainer_spec = to_plain(cfg.trainer)
     trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
-    logger = TensorBoardLogger(save_dir=str(out), name=runs.TENSORBOARD_DIR, version="",
-                               default_hp_metric=False)
-    trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=logger)
+    loggers = make_loggers(cfg)
+    trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=loggers or False)
 
     timing: dict[str, float] = {}
     if schedule is not None:
@@ -272,11 +284,13 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         trainer.strategy.connect(module)
         trainer.save_checkpoint(out / runs.LAST_CHECKPOINT, weights_only=True)
     metrics: dict[str, Any] = {}
-    # the test loop computes one-step metrics; run it on val too and rename the keys
-    for split, loader in (("val", datamodule.val_dataloader()),
-                          ("test", datamodule.test_dataloader())):
-        result = trainer.test(module, dataloaders=loader, verbose=False)[0]
-        metrics.update({k.replace("test/", f"{split}/"): float(v) for k, v in result.items()})
+    # one-step scores of the final model on the whole val split (logged under val/, as during
+    # training) and on the test split (test/: reported, never selected on)
+    trainer.limit_val_batches = trainer.limit_test_batches
+    result = trainer.validate(module, dataloaders=datamodule.val_dataloader(), verbose=False)[0]
+    metrics.update({k: float(v) for k, v in result.items() if k.startswith("val/")})
+    result = trainer.test(module, dataloaders=datamodule.test_dataloader(), verbose=False)[0]
+    metrics.update({k: float(v) for k, v in result.items()})
     metrics.update({f"time/{k}": v for k, v in timing.items()})
     metrics["run/name"] = str(cfg.name)
     metrics["run/seed"] = int(cfg.seed)
@@ -291,4 +305,69 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         evaluated = evaluate_run(out, to_plain(cfg.evaluation))
         metrics.update(evaluated)  # the protocol's values (every window) win
         atomic_write_json(out / runs.METRICS_FILE, metrics)
+    log_results(loggers, cfg, metrics)
     return metrics
+
+
+#: Loggers that need a package of their own: its name, which is also the ustar extra.
+LOGGER_PACKAGES = {"lightning.pytorch.loggers.WandbLogger": "wandb",
+                   "lightning.pytorch.loggers.MLFlowLogger": "mlflow"}
+
+
+def check_loggers(cfg: DictConfig) -> None:
+    """Every configured logger's package is installed (before any work starts)."""
+    for name, spec in (to_plain(cfg.get("logger")) or {}).items():
+        package = LOGGER_PACKAGES.get(str(spec.get("_target_")))
+        if package and importlib.util.find_spec(package) is None:
+            raise ConfigError(f"logger {name} needs the package {package}, which is not "
+                              f"installed: pip install 'ustar[{package}]', or choose "
+                              "logger=tensorboard or logger=csv")
+
+
+def make_loggers(cfg: DictConfig) -> list[Any]:
+    """The loggers of the ``logger`` group (conf/logger/; ``logger=null``: none)."""
+    return [build(spec) for spec in (to_plain(cfg.get("logger")) or {}).values()]
+
+
+def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) -> None:
+    """Record the run's hyperparameters (``hparams_keys``) with its headline results
+    (``hparams_metrics``) in every logger, so runs compare side by side (TensorBoard's
+    HPARAMS view), and log a summary of those results."""
+    params = {key: to_plain(OmegaConf.select(cfg, key)) for key in cfg.hparams_keys}
+    headline = {k: float(metrics[k]) for k in cfg.hparams_metrics
+                if isinstance(metrics.get(k), (int, float)) and math.isfinite(metrics[k])}
+    for logger in loggers:
+        if isinstance(logger, TensorBoardLogger):  # hparams and metrics form one HPARAMS entry
+            logger.log_hyperparams(params, metrics=headline)
+        else:
+            logger.log_hyperparams(params)
+            logger.log_metrics(headline, step=0)
+        logger.save()
+    log.info("%s seed %s finished: %s", cfg.name, cfg.seed,
+             ", ".join(f"{k} {v:.4g}" for k, v in headline.items()) or "no headline metrics")
+
+
+#: Arguments that name files or folders, quoted before Hydra parses them (job folders hold
+#: ``=`` and ``,``; `ustar.cli.app.quote_path_arguments`).
+PATH_ARGUMENTS = ("ckpt_path", "init_from", "data.root")
+
+
+def train(cfg: DictConfig) -> float:
+    """The Hydra task: `run`, reported by `user_errors`; returns ``optimized_metric`` (a
+    validation score, never a test one) for sweepers such as Optuna.
+
+    A config error leaves no run folder behind (Hydra's own files are removed with it).
+    """
+    out = hydra_output_dir()
+    again = " ".join(a for a in sys.argv[1:] if not a.startswith("ckpt_path="))
+    with user_errors(f"`{command()} {again} ckpt_path={out}` resumes from the last "
+                     "finished epoch", discard=out):
+        metrics = run(cfg)
+    return float(metrics.get(str(cfg.optimized_metric), float("nan")))
+
+
+def main() -> Any:
+    """``python train.py`` and ``ustar-train`` (conf/train.yaml)."""
+    sys.argv = quote_path_arguments(sys.argv, PATH_ARGUMENTS)
+    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
+    return app(train)()

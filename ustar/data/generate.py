@@ -19,7 +19,7 @@ import os
 import re
 import time
 from collections.abc import Sequence
-from importlib import metadata
+from importlib import metadata, resources
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,18 @@ from ustar.data.episodes import (
 from ustar.data.generation import sim
 from ustar.data.generation.validate import validate_spec
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+def _conf_dir() -> Path:
+    """The configs: a source checkout's ``conf/`` beside the ``ustar/`` imported (so a git
+    worktree uses its own), else the installed package's ``ustar.conf`` (``pip install .``
+    ships conf/ as package data, pyproject.toml)."""
+    checkout = Path(__file__).resolve().parents[2] / "conf"
+    if (checkout / "__init__.py").is_file():
+        return checkout
+    return Path(str(resources.files("ustar.conf")))
+
+
+CONF_DIR = _conf_dir()
 APP_KEYS = ("root", "workers", "progress", "hydra")  # generate.yaml keys that are not data
 #: seconds between manifest rewrites during a run (rewriting its ~250 kB after every
 #: episode cost about as much as flying one; an interrupted run loses at most this much)

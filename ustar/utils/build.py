@@ -25,10 +25,11 @@ from ustar.errors import UserError
 
 #: Where a ``_target_`` may point: a name ending in "." allows every class below that
 #: package, any other entry that one class. ustar itself; the torch optimisers and LR
-#: schedulers (conf/model/predictor.yaml: optimizer); the Lightning trainer and callbacks
-#: (conf/trainer, conf/callbacks). `allow_target` adds entries at run time.
+#: schedulers (conf/model/predictor.yaml: optimizer); the Lightning trainer, callbacks and
+#: loggers (conf/trainer, conf/callbacks, conf/logger). `allow_target` adds entries at run time.
 ALLOWED_TARGETS: list[str] = ["ustar.", "torch.optim.", "lightning.Trainer",
-                              "lightning.pytorch.Trainer", "lightning.pytorch.callbacks."]
+                              "lightning.pytorch.Trainer", "lightning.pytorch.callbacks.",
+                              "lightning.pytorch.loggers."]
 
 
 class TargetError(UserError):
