@@ -1,20 +1,34 @@
-"""Training throughput: Lightning against a plain PyTorch loop over the same network and batches.
+"""Training throughput: window against stateful encoder, Lightning against plain, and
+full-protocol estimates from measured per-stage epoch times.
 
-For E2 and E5, one-step and 8-step rollout training, it times N optimiser steps through
-``L.Trainer.fit`` (the real DynamicsModule, StageSchedule-free: loss weights and horizon set
-directly) and through a hand-written loop calling the same ``rollout`` + loss functions with
-the same AdamW and gradient clipping. It prints samples per second, the Lightning/plain time
-ratio of the training loop (target <= 1.15) and, beside it, the ratio including Trainer
-set-up and teardown (fixed costs that a short benchmark inflates), seconds per
-full-protocol epoch and peak memory (RSS).
+1. Time per optimiser step of E5 (window GRU encoder) and E5s (stateful GRU encoder,
+   model/encoder=gru_stateful) at rollout horizons 1, 3, 8, 50 and 250 (batch 256; the
+   longest horizons take fewer steps), the two timed in turn so load on a shared machine
+   hits both alike, and their ratio.
+2. A full-protocol (budget=full) estimate for E2, E5 and E5s: for every stage of the
+   variant's schedule, the time per training step measured with that stage applied
+   (StageSchedule.apply: trainable groups, losses, horizon, gate mode) times the full
+   dataset's training batches per epoch, plus the one-step validation pass over the full
+   val windows that ends every epoch, times the stage's epochs, summed over the stages.
+   The plain loop times the steps; section 3 measures what Lightning adds.
+3. For E2 and E5, one-step and 8-step rollout training, N optimiser steps through
+   ``L.Trainer.fit`` (the real DynamicsModule, StageSchedule-free: loss weights and horizon
+   set directly) and through a hand-written loop calling the same ``rollout`` + loss
+   functions with the same AdamW and gradient clipping: samples per second, the
+   Lightning/plain time ratio of the training loop (target <= 1.15) and, beside it, the
+   ratio including Trainer set-up and teardown (fixed costs that a short benchmark
+   inflates), seconds per full-protocol epoch and peak memory (RSS).
 
     python benchmarks/train.py                 # tiny generated data (seconds to make)
     python benchmarks/train.py --root DIR      # an existing dataset folder
+    python benchmarks/train.py --json          # also one machine-readable JSON line
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import resource
 import tempfile
 import time
@@ -25,6 +39,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from torch.utils.data import DataLoader, Dataset
 
+from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.windows import identity_collate
 from ustar.lit import losses
@@ -36,9 +51,14 @@ from ustar.utils.build import build
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
-def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
+def compose_experiment(experiment: str):
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        cfg = compose("train", overrides=[f"experiment={experiment}", "paths.output_dir=/tmp"])
+        return compose("train", overrides=[f"experiment={experiment}", "budget=full",
+                                           "paths.output_dir=/tmp"])
+
+
+def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
+    cfg = compose_experiment(experiment)
     module: DynamicsModule = build(cfg.model)
     assert dm.stats is not None
     module.net.norm.set(dm.stats)
@@ -103,12 +123,91 @@ def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> tuple[
     return timer.seconds, time.perf_counter() - start
 
 
+def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], steps: int,
+                  long_steps: int) -> dict[int, dict[str, float]]:
+    """Seconds per optimiser step of E5 and E5s at each horizon (rollout loss; one-step mse
+    at horizon 1). Horizons >= 50 take `long_steps` steps and no warm-up step (the shorter
+    horizons have warmed allocator and threads)."""
+    out: dict[int, dict[str, float]] = {}
+    for horizon in horizons:
+        n = steps if horizon < 50 else long_steps
+        warm = 1 if horizon < 50 else 0
+        out[horizon] = {}
+        for experiment in ("E5", "E5s"):
+            torch.manual_seed(0)
+            module = make_module(experiment, dm, horizon)
+            if warm:
+                plain_loop(module, batches[:warm], 1.0)
+            out[horizon][experiment] = plain_loop(module, batches[warm:warm + n], 1.0) / n
+        r = out[horizon]
+        print(f"  horizon {horizon:4d}: E5 {1e3 * r['E5']:9.1f} ms/step, E5s "
+              f"{1e3 * r['E5s']:9.1f} ms/step, E5s/E5 {r['E5s'] / r['E5']:.3f}", flush=True)
+    return out
+
+
+def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: int) -> float:
+    """Seconds per one-step validation batch (the forward the validation pass runs)."""
+    loader = list(dm.val_dataloader())
+    module.eval()
+    with torch.no_grad():
+        module.predict_window(loader[0])
+        start = time.perf_counter()
+        for i in range(batches):
+            module.predict_window(loader[i % len(loader)])
+    module.train()
+    return (time.perf_counter() - start) / batches
+
+
+def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
+                  batch_size: int, full: dict) -> float:
+    """Seconds of a budget=full training run of `experiment`: per stage, measured seconds per
+    training step x full training batches per epoch + the validation pass, x epochs."""
+    cfg = compose_experiment(experiment)
+    stages = [dict(s) for s in cfg.schedule.stages]
+    schedule = StageSchedule(stages, float(cfg.budget.epoch_scale))
+    samples = round(full["episode_s"] / full["dt"]) + 1
+    H = int(cfg.data.history)
+    # training windows are cut for the schedule's longest horizon (train.py's datamodule)
+    train_windows = full["subsets"]["train"]["count"] * (samples - H - schedule.max_horizon + 1)
+    train_batches = math.ceil(train_windows / batch_size)
+    val_batches = math.ceil(full["subsets"]["val"]["count"] * (samples - H) / batch_size)
+    total = 0.0
+    for i, stage in enumerate(stages):
+        torch.manual_seed(0)
+        module = make_module(experiment, dm, 1)
+        schedule.apply(module, sum(schedule.epochs[:i]))
+        plain_loop(module, batches[:1], 1.0)
+        step_s = plain_loop(module, batches[1:1 + steps], 1.0) / steps
+        val_s = validation_seconds(module, dm, 5)
+        epoch_s = train_batches * step_s + val_batches * val_s
+        total += schedule.epochs[i] * epoch_s
+        print(f"  {experiment:4s} stage {i + 1} {stage['name']:20s} {schedule.epochs[i]:4d} "
+              f"epochs x ({train_batches} steps x {1e3 * step_s:7.1f} ms + {val_batches} val "
+              f"batches x {1e3 * val_s:5.1f} ms) = {schedule.epochs[i] * epoch_s / 60:6.1f} "
+              "min", flush=True)
+    print(f"  {experiment:4s} full protocol: {total / 3600:.2f} h ({total:.0f} s)", flush=True)
+    return total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--root", help="dataset folder (default: generate a tiny one)")
     parser.add_argument("--steps", type=int, default=30, help="optimiser steps per timing")
     parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--horizons", default="1,3,8,50,250",
+                        help="rollout horizons of the E5 / E5s per-step table")
+    parser.add_argument("--horizon-steps", type=int, default=5,
+                        help="timed steps per horizon below 50 (and per stage estimate)")
+    parser.add_argument("--long-steps", type=int, default=2,
+                        help="timed steps at horizons >= 50")
+    parser.add_argument("--estimate", default="E2,E5,E5s",
+                        help="variants of the full-protocol estimate ('' for none)")
+    parser.add_argument("--skip-lightning", action="store_true",
+                        help="leave out the Lightning against plain table")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON line with the headline numbers at the end")
     args = parser.parse_args()
+    horizons = [int(h) for h in args.horizons.split(",") if h]
     torch.set_num_threads(torch.get_num_threads())
     root = args.root
     if root is None:
@@ -118,12 +217,13 @@ def main() -> None:
         generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
                                                  "subsets.val.count=1"]), root, workers=None,
                          progress=False)
-    dm = FlightDataModule(root, horizon=8, batch_size=args.batch_size)
+    dm = FlightDataModule(root, horizon=max([8, *horizons]), batch_size=args.batch_size)
     dm.setup()
     batches: list = []
-    while len(batches) < args.steps + 2:  # cycle small datasets
+    need = max(args.steps + 2, args.horizon_steps + 2, args.long_steps + 1)
+    while len(batches) < need:  # cycle small datasets
         batches.extend(dm.train_dataloader())
-    batches = batches[: args.steps + 2]
+    batches = batches[:need]
     from ustar.data.generate import compose_dataset_config
 
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
@@ -131,6 +231,22 @@ def main() -> None:
     print(f"dataset {root}: {len(dm.windows('train', 8))} training windows; {args.steps} "
           f"steps of batch "
           f"{args.batch_size}; torch threads {torch.get_num_threads()}")
+    result: dict[str, float] = {}
+    print(f"time per optimiser step, batch {args.batch_size}, plain loop:")
+    table = horizon_table(dm, batches, horizons, args.horizon_steps, args.long_steps)
+    for h, r in table.items():
+        result[f"e5_step{h}_ms"] = round(1e3 * r["E5"], 2)
+        result[f"e5s_step{h}_ms"] = round(1e3 * r["E5s"], 2)
+        result[f"rollout{h}_stateful_over_window"] = round(r["E5s"] / r["E5"], 4)
+    estimates = [e for e in args.estimate.split(",") if e]
+    if estimates:
+        print("full-protocol estimate (budget=full, the default dataset), plain loop:")
+    for experiment in estimates:
+        result[f"{experiment.lower()}_full_estimate_s"] = round(full_estimate(
+            experiment, dm, batches, args.horizon_steps, args.batch_size, full), 1)
+    if args.skip_lightning:
+        report_memory(result, args.json)
+        return
     print(f"{'variant':8s} {'horizon':>7s} {'plain samp/s':>13s} {'lightning samp/s':>17s} "
           f"{'ratio':>6s} {'with set-up':>12s} {'s/epoch (full)':>15s}")
     for experiment in ("E2", "E5"):
@@ -142,12 +258,20 @@ def main() -> None:
             t_light, t_fit = lightning_loop(make_module(experiment, dm, horizon), batches[2:],
                                             1.0)
             n = args.steps * args.batch_size
-            full_windows = full.subsets.train.count * (samples - dm.history - horizon + 1)
+            full_windows = full["subsets"]["train"]["count"] * (samples - dm.history - horizon + 1)
             epoch_s = t_light / args.steps * (full_windows / args.batch_size)
             print(f"{experiment:8s} {horizon:7d} {n / t_plain:13.0f} {n / t_light:17.0f} "
                   f"{t_light / t_plain:6.3f} {t_fit / t_plain:12.3f} {epoch_s:15.1f}")
+    report_memory(result, args.json)
+
+
+def report_memory(result: dict[str, float], as_json: bool) -> None:
+    """Print peak memory and, with ``--json``, the result line."""
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS): {peak_mb:.0f} MB")
+    result["peak_rss_mb"] = round(peak_mb)
+    if as_json:
+        print(json.dumps(result, sort_keys=True))
 
 
 if __name__ == "__main__":
