@@ -247,11 +247,12 @@ def test_single_seed_variant_diverged_value_and_fallback_seed(tmp_path: Path) ->
     assert (e2.n, e2.mean) == (1, DATA["test/rollout_rmse@20s"]["E2"][1])
     d = res["differences"]["test/rollout_rmse@20s"]["E2"]
     assert d.n == 1 and math.isnan(d.ci_low)  # one pair: no paired interval
-    # E1 (one seed) is not ranked; the diverged E2 value never wins at seed 242
+    # E1 (deterministic, no 20 s value) cannot win it; the diverged E2 value never wins
     assert res["best"]["test/rollout_rmse@20s"] == {142: "E2", 242: "E5"}
+    assert res["best"]["test/one_step_rmse"] == {142: "E5", 242: "E5"}  # E1 ranked, loses
     md = (out / "summary.md").read_text()
-    assert "| E1 | 0.11 (n=1) | – (n=0/1) |" in md
-    assert "(n=1/2)" in md and "Single-seed variant(s) E1" in md
+    assert "| E1 | 0.11 (deterministic, n=1) | – (n=0/1) |" in md
+    assert "(n=1/2)" in md and "Deterministic variant(s) E1" in md
     assert sorted(p.name for p in out.iterdir()) == [
         "fig12_variant_comparison.png", "fig14_seed_intervals.png", "summary.csv",
         "summary.md"]
@@ -355,3 +356,72 @@ def test_metric_unit_from_its_key(key: str, unit: str) -> None:
     from ustar.eval.summary import metric_unit
 
     assert metric_unit(key) == unit
+
+
+def write_per_episode(folder: Path, columns: dict[str, list[float]]) -> None:
+    """eval/per_episode.csv of a run: test episodes 48, 49, ... with the given columns."""
+    n = len(next(iter(columns.values())))
+    lines = ["subset,episode," + ",".join(columns)]
+    lines += [f"test,{48 + i}," + ",".join(repr(float(v[i])) for v in columns.values())
+              for i in range(n)]
+    (folder / "eval" / "per_episode.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_single_e1_run_and_repeated_e5_show_e1_in_every_table(tmp_path: Path) -> None:
+    """Issue 15 §1: the untrained prior is a row of every comparison; E1 is deterministic,
+    so its one run pairs with every E5 seed; the episode bootstrap sits beside the seeds."""
+    rng = np.random.default_rng(3)
+    e1_ep = rng.uniform(1.0, 2.0, 12)
+    e5_ep = [rng.uniform(0.5, 1.5, 12) for _ in SEEDS]
+    keys = {"test/rollout_rmse@5s": 1.0, "test/rollout_err@5s": 2.0,
+            "test/rollout_episodes@5s": 12.0, "test/diverged_episodes": 0.0,
+            "test/ms_rollout_rmse@5s": 1.5, "test/ms_rollout_err@5s": 2.5,
+            "test/ms_rollout_starts@5s": 96.0, "test/rollout_pos_euclid_rms_m": 30.0,
+            "test/rollout_pos_euclid_max_m": 60.0, "test/rollout_pos_rmse_m": 17.0}
+    e1 = write_run(tmp_path / "E1", "E1", 42, {**keys, "test/one_step_rmse": 0.2,
+                                                "test/rollout_rmse@20s": 2.0})
+    write_per_episode(e1, {"one_step_rmse": list(e1_ep), "rollout_rmse@20s": list(e1_ep)})
+    for i, s in enumerate(SEEDS):
+        f = write_run(tmp_path / f"E5-{s}", "E5", s, {**keys, **run_metrics("E5", i)})
+        write_per_episode(f, {"one_step_rmse": list(e5_ep[i]),
+                              "rollout_rmse@20s": list(e5_ep[i])})
+    res = aggregate(tmp_path, bootstrap_resamples=500, bootstrap_seed=1)
+    assert res["fixed"] == ["E1"] and res["variants"] == ["E1", "E5"]
+    m = "test/rollout_rmse@20s"
+    e5 = DATA[m]["E5"]
+    # seed-paired: E1's one value against each E5 seed
+    d = res["differences"][m]["E1"]
+    assert d.n == 3 and d.mean == pytest.approx(2.0 - np.mean(e5))
+    lo, hi = t_interval([2.0 - x for x in e5])
+    assert (d.ci_low, d.ci_high) == (pytest.approx(lo), pytest.approx(hi))
+    assert res["baseline_differences"][m]["E5"].mean == pytest.approx(np.mean(e5) - 2.0)
+    # the episode bootstrap: E5's seed mean of episode RMS, paired with E1 on the same draws
+    b = res["bootstrap"][m]["E5"]
+    assert b.episodes == 12
+    assert b.estimate == pytest.approx(np.mean([np.sqrt(np.mean(x**2)) for x in e5_ep]))
+    idx = np.random.default_rng(1).integers(0, 12, size=(500, 12))
+    e5_draws = np.mean([np.sqrt(np.mean(x[idx] ** 2, axis=1)) for x in e5_ep], axis=0)
+    e1_draws = np.sqrt(np.mean(e1_ep[idx] ** 2, axis=1))
+    ref = np.quantile(e1_draws - e5_draws, [0.025, 0.975])
+    bd = res["bootstrap_baseline_differences"][m]["E5"]
+    assert (bd.ci_low, bd.ci_high) == (pytest.approx(-ref[1]), pytest.approx(-ref[0]))
+    # E1 ranked at every seed (it wins the 20 s RMSE here)
+    assert res["best"][m] == {42: "E1", 142: "E1", 242: "E1"}
+    rows = read_csv(res["files"]["csv"])
+    assert float(rows[("E1", m)]["base_mean_diff"]) != float(rows[("E1", m)]["base_mean_diff"])
+    assert int(rows[("E5", m)]["n_episodes"]) == 12
+    md = res["files"]["md"].read_text()
+    sections = md.split("\n## ")
+    for title in ("Table 9: representative", "Table 10: mean", "Table 10, test-episode",
+                  "RMSE over [0, h], whole", "Error at h (`rollout_err@h`)",
+                  "RMSE over [0, h], multi-start", "Error at h (`ms_rollout_err@h`)",
+                  "Rollout position error", "Paired differences against E5",
+                  "Paired differences against E1"):
+        section = next(s for s in sections if s.startswith(title))
+        assert "| E1 |" in section or title.startswith("Paired differences against E1"), title
+        assert "| E5 |" in section or title.startswith("Paired differences against E5"), title
+    assert "| E1 | 2 (deterministic, n=1) |" in md.split("## Error at h (`rollout_err")[1]
+    assert "episodes scored @ 5s" in md and "starts scored @ 5s" in md
+    assert "Euclidean RMS [m]" in md and "per-axis RMS" in md
+    assert "| test/rollout_rmse@20s | E1 | E1 | E1 |" in md
+    assert "; episodes [" in md

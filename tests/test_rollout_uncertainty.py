@@ -17,10 +17,10 @@ from torch import Tensor
 from ustar.channels import STATE_DIM, UNCERTAINTY_GROUPS
 from ustar.data.episodes import Episode
 from ustar.eval.ensemble import EnsembleError, ensemble_members, evaluate_ensemble
+from ustar.eval.multistart import rollout_starts
 from ustar.eval.rollout_uncertainty import (
     fit_rollout_calibration,
     interval_metrics,
-    rollout_starts,
     sampled_moments,
     scale_table,
     subset_generator,
@@ -150,8 +150,8 @@ def _eval_settings(settings: dict) -> dict:
     s = json.loads(json.dumps(settings))
     s["horizons_s"] = [0.5, 1]
     s["figures"]["enabled"] = True
-    s["rollout_uncertainty"].update(particles=4, ensemble_particles=2, start_every_s=0.2,
-                                    batch_starts=64)
+    s["rollout_uncertainty"].update(particles=4, ensemble_particles=2, batch_starts=64)
+    s["multi_start"].update(start_every_s=0.2, horizon_s=1.0)
     s["cost"].update(repeats=1, warmup=0)
     return s
 

@@ -24,13 +24,18 @@ calibration:                        # post-hoc one-step calibration, fitted on v
   method: scale                     # scale: per-state sigma scale | conformal: per-state quantiles of |e|/sigma | none
   refit: false                      # true: refit and overwrite RUN_DIR/calibration.json
   min_factor: 1.0e-6                # floor of a fitted scale/quantile [sigma]: exact val predictions keep a positive interval
+multi_start:                        # rollouts from several starts per episode (docs/evaluation.md "Multi-start rollouts")
+  enabled: true                     # deterministic <subset>/ms_... metrics of every run (the grid also serves rollout_uncertainty)
+  start_every_s: 5.0                # a start every 5 s from the first warm start, each with its own clean H-sample history
+  horizon_s: 20.0                   # each start rolled 20 s (an episode shorter than that: one start, to its end)
+  batch_starts: 64                  # starts per forward pass of the deterministic rollouts: speed only, same results
 rollout_uncertainty:                # rollout intervals per horizon and group (docs/uncertainty.md "Rollout uncertainty")
   sampling: auto                    # trajectory sampling in eval.py run=: auto = models with a Gaussian head | true (required) | false
   particles: 32                     # N sampled trajectories per start, advanced as one batch (PETS-style)
   seed: 0                           # seed of the draws (one generator per subset, from seed and name): same seed, same metrics
-  start_every_s: 5.0                # a rollout start every 5 s from the first warm start (SPEC §6), each rolled max(horizons_s)
   coverage: 0.95                    # level of rollout PICP/MPIW/interval score and of the val calibration
   batch_starts: 8                   # starts per forward pass (x particles rows): speed only; it changes which draw goes where
+                                    # its starts: the grid of multi_start above
   ensemble_particles: 8             # eval.py ensemble=: sampled trajectories per member that has a Gaussian head
   fan_levels: [0.5, 0.9]            # central bands of the fan chart (fig15)
 gate:

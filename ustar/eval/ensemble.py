@@ -42,12 +42,12 @@ from ustar.data.episodes import (
 from ustar.errors import UserError
 from ustar.eval.calibration import FIT_SUBSET
 from ustar.eval.calibration import check_settings as check_calibration
+from ustar.eval.multistart import deterministic_rollouts
 from ustar.eval.rollout_uncertainty import (
     Moments,
     RolloutUncertainty,
     Start,
     check_settings,
-    deterministic_rollouts,
     fit_on_val,
     sampled_moments,
     scale_table,
@@ -171,7 +171,8 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
             fit = fit_on_val(moments_of, val, history, dt, settings, {
                 "subset": FIT_SUBSET, "episodes": [e.id for e in val],
                 "data_root": str(own_root), "ensemble_particles": int(r["ensemble_particles"]),
-                "seed": int(r["seed"]), "start_every_s": float(r["start_every_s"])})
+                "seed": int(r["seed"]),
+                "start_every_s": float(settings["multi_start"]["start_every_s"])})
             cal_file.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_json(cal_file, {"version": VERSION, "ensemble": identity, "rollout": fit})
     dataset = load_dataset(root, wanted, verify=bool(cfgs[0].data.get("verify", True)))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,6 +23,14 @@ from ustar.data.episodes import Episode
 from ustar.data.windows import WindowDataset
 from ustar.eval.calibration import OneStepCalibration
 from ustar.eval.maneuver import maneuver_score, segments
+from ustar.eval.multistart import (
+    deterministic_rollouts,
+    diverged_mask,
+    multistart_metrics,
+    subset_starts,
+    trajectory_metrics,
+)
+from ustar.eval.multistart import nan_rmse as _nan_rmse
 from ustar.eval.stats import spearman
 from ustar.metrics import regression_metrics, z_scored
 from ustar.metrics.collection import coverage_key
@@ -39,16 +46,12 @@ from ustar.metrics.functional import (
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
 from ustar.types import (
-    ATTITUDE,
     DYNAMIC,
     DYNAMIC_DIM,
     JSB_POSITION_NAMES,
     POSITION_SLICE,
-    PSI_INDEX,
-    RATES,
     STATE_GROUPS,
     STATE_NAMES,
-    VELOCITY,
     Window,
 )
 
@@ -87,13 +90,6 @@ class SubsetResult:
     reliability: dict[str, dict[str, np.ndarray]] | None = None
 
 
-def _nan_rmse(err: np.ndarray, axis: Any = None) -> np.ndarray:
-    """RMSE ignoring NaN (diverged or padded samples); NaN where nothing is left."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.sqrt(np.nanmean(err**2, axis=axis))
-
-
 @torch.no_grad()
 def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
                          batch_size: int) -> dict[str, np.ndarray]:
@@ -116,22 +112,6 @@ def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], h
         for k, v in parts.items():
             out.setdefault(k, []).append(v.double().cpu())
     return {k: torch.cat(v).numpy() for k, v in out.items()}
-
-
-def diverged_mask(pred: np.ndarray, truth: np.ndarray, limits: dict[str, float]) -> np.ndarray:
-    """True where a rollout state is non-finite or physically absurd (SPEC §4).
-
-    Shapes: pred, truth (..., 12) -> (...,) bool.
-    """
-    bad = ~np.isfinite(pred).all(axis=-1)
-    with np.errstate(invalid="ignore"):
-        bad |= (np.abs(pred[..., VELOCITY]) > limits["max_abs_velocity_mps"]).any(axis=-1)
-        bad |= (np.abs(pred[..., RATES]) > limits["max_abs_rate_radps"]).any(axis=-1)
-        phi_theta = slice(ATTITUDE.start, PSI_INDEX)
-        bad |= (np.abs(pred[..., phi_theta]) > limits["max_abs_phi_theta_rad"]).any(axis=-1)
-        dist = np.linalg.norm(pred[..., POSITION_SLICE] - truth[..., POSITION_SLICE], axis=-1)
-        bad |= dist > limits["max_position_error_m"]
-    return bad
 
 
 @torch.no_grad()
@@ -194,10 +174,54 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         rolled.append(r)
     rollout_m, horizons = rollout_metrics(name, rolled, net.dt, settings["horizons_s"])
     m.update(rollout_m)
+    for r, roll in zip(results, rolled):  # per-episode horizon values (episode bootstrap)
+        one, _ = trajectory_metrics("", [roll.z_err], [roll.pos_err], net.dt,
+                                    settings["horizons_s"], "rollout_episodes")
+        r.row.update({k: v for k, v in one.items()
+                      if k not in r.row and not k.startswith("rollout_episodes@")})
+    if "std" in pred:
+        coverage_rows(results, split, state_std, settings["uncertainty"])
+    ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings)
+    m.update(ms_m)
+    for i, row in ms_rows.items():
+        results[i].row.update({k: v for k, v in row.items()
+                               if not k.startswith("ms_rollout_starts@")})
     m.update(maneuver_metrics(segment_rows, settings["maneuver"]["fast_states"], p))
     if "gate" in pred:  # gated models
         m.update(gate_statistics(pred, net.dt, p))
     return SubsetResult(m, horizons, segment_rows, results, coverage, reliability)
+
+
+def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
+                      history: int, state_std: np.ndarray, settings: dict[str, Any]
+                      ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
+    """Deterministic multi-start rollouts (``evaluation.multi_start``): the subset's
+    ``<name>/ms_...`` metrics and per-episode rows (`ustar.eval.multistart`); none when
+    disabled or no episode holds a start."""
+    ms = settings.get("multi_start") or {}
+    if not ms.get("enabled", False):
+        return {}, {}
+    starts = subset_starts(episodes, history, net.dt, settings)
+    if not starts:
+        return {}, {}
+    device = net.norm.state_mean.device
+    pred, truth = deterministic_rollouts(net, episodes, starts, history,
+                                         settings["divergence"], int(ms["batch_starts"]),
+                                         device)
+    return multistart_metrics(f"{name}/", pred, truth, starts, state_std, net.dt,
+                              settings["horizons_s"])
+
+
+def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.ndarray]],
+                  state_std: np.ndarray, unc: dict[str, Any]) -> None:
+    """Each episode's raw one-step PICP at every ``picp_coverages`` level (``picp<c>``
+    columns of per_episode.csv; pooled over the subset's windows they give ``picp<c>``)."""
+    for i, r in enumerate(results):
+        err = torch.from_numpy(split["err"][i] / state_std)
+        std = torch.from_numpy(split["std"][i] / state_std)
+        zero = torch.zeros_like(err)
+        for c in unc["picp_coverages"]:
+            r.row[f"picp{coverage_key(c)}"] = float(picp(err, std, zero, c))
 
 
 def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
@@ -385,44 +409,25 @@ def _episode_result(name: str, ep: Episode, r: RolloutErrors, score: np.ndarray,
 
 def rollout_metrics(name: str, rolled: Sequence[RolloutErrors], dt: float,
                     horizons_s: Sequence[float]) -> tuple[dict[str, float], list[dict[str, Any]]]:
-    """Pooled rollout metrics and the per-step horizon table (``horizons.csv`` rows).
+    """Pooled rollout metrics (`trajectory_metrics`, counts ``rollout_episodes@<h>s``) and
+    the per-step horizon table (``horizons.csv`` rows).
 
     Episodes of unequal length (real flights) are NaN-padded: each horizon step pools the
     episodes that reach it, and says how many.
     """
     p = f"{name}/"
-    m: dict[str, float] = {}
-    z_err = [r.z_err for r in rolled]
-    n_max = max(len(a) for a in z_err)
-    pad = lambda a: np.concatenate([a, np.full((n_max - len(a), a.shape[1]), np.nan)])  # noqa: E731
-    zr = np.stack([pad(a) for a in z_err])  # (E, n_max, 12)
-    m[f"{p}rollout_pos_rmse_m"] = float(_nan_rmse(np.concatenate([r.pos_err for r in rolled])))
+    m, c = trajectory_metrics(p, [r.z_err for r in rolled], [r.pos_err for r in rolled], dt,
+                              horizons_s, "rollout_episodes")
     jsb = [r for r in rolled if r.pos_err_jsb is not None]
     if jsb:
         m[f"{p}rollout_pos_rmse_m_jsb"] = float(_nan_rmse(np.concatenate(
             [r.pos_err_jsb for r in jsb])))  # type: ignore[misc]
         m[f"{p}position_reference_gap_m"] = float(_nan_rmse(np.concatenate(
             [r.ref_gap for r in jsb])))  # type: ignore[misc]
-    m[f"{p}rollout_rmse"] = float(_nan_rmse(np.concatenate(z_err)))
     m[f"{p}diverged_episodes"] = float(sum(r.diverged_at is not None for r in rolled))
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps
-        sq = np.nanmean(zr**2, axis=(0, 2))  # (n_max,)
-        inst = np.sqrt(sq)
-        cum = np.sqrt(np.nancumsum(sq) / np.cumsum(np.isfinite(sq)).clip(min=1))
-        pos_inst = _nan_rmse(np.stack([pad(r.pos_err) for r in rolled]), axis=(0, 2))
-        alive = np.isfinite(zr).all(axis=2).sum(axis=0)  # episodes scored at each step
-    horizons = [{"subset": name, "step": j + 1, "t_s": (j + 1) * dt, "rmse": float(inst[j]),
-                 "rmse_cum": float(cum[j]), "pos_err_m": float(pos_inst[j]),
-                 "episodes": int(alive[j])} for j in range(n_max)]
-    for h in horizons_s:
-        n = round(h / dt)
-        if n <= n_max:
-            key = f"{float(h):g}s"
-            m[f"{p}rollout_err@{key}"] = float(inst[n - 1])
-            m[f"{p}rollout_rmse@{key}"] = float(cum[n - 1])
-            # rollout metrics pool the episodes not diverged by then: say how many
-            m[f"{p}rollout_episodes@{key}"] = float(alive[n - 1])
+    horizons = [{"subset": name, "step": j + 1, "t_s": (j + 1) * dt, "rmse": float(c.inst[j]),
+                 "rmse_cum": float(c.cum[j]), "pos_err_m": float(c.pos[j]),
+                 "episodes": int(c.alive[j])} for j in range(len(c.inst))]
     return m, horizons
 
 

@@ -220,6 +220,35 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
                               [(f"h = {h[:-1]} s [norm.]", f"rollout_rmse@{h}", False)
                                for h in hs],
                               intro="All-state RMSE of the rollout over its first h seconds.")
+        lines += subset_table("Rollout error at horizon h (`rollout_err@h`)",
+                              [(f"h = {h[:-1]} s [norm.]", f"rollout_err@{h}", False)
+                               for h in hs],
+                              intro="All-state RMSE of the rollout's states exactly h seconds "
+                                    "after the warm start (SPEC §4), beside the RMSE over "
+                                    "[0, h] above.")
+        lines += subset_table("Episodes scored at each horizon", [
+            ("diverged [episodes]", "diverged_episodes", True),
+            *((f"@ {h[:-1]} s [episodes]", f"rollout_episodes@{h}", True) for h in hs)],
+            intro="Horizon metrics pool the episodes not diverged by h.")
+    ms_hs = [k.split("@")[1] for k in metrics if k.startswith(f"{ref}/ms_rollout_rmse@")]
+    if ms_hs:
+        lines += subset_table("Multi-start rollouts: RMSE over [0, h] and error at h", [
+            *((f"[0, {h[:-1]} s] [norm.]", f"ms_rollout_rmse@{h}", False) for h in ms_hs),
+            *((f"at {h[:-1]} s [norm.]", f"ms_rollout_err@{h}", False) for h in ms_hs),
+            ("starts", "ms_starts", True), ("diverged [starts]", "ms_diverged_starts", True)],
+            intro="Rollouts from a start every `evaluation.multi_start.start_every_s` of "
+                  "every episode, each from its own clean history, pooled over the starts "
+                  "that reach h (`ms_` keys; docs/evaluation.md \"Multi-start rollouts\").")
+    lines += subset_table("Rollout position error", [
+        ("per-axis RMS [m]", "rollout_pos_rmse_m", False),
+        ("Euclidean RMS [m]", "rollout_pos_euclid_rms_m", False),
+        ("Euclidean max, episode mean [m]", "rollout_pos_euclid_max_m", False),
+        ("multi-start per-axis RMS [m]", "ms_rollout_pos_rmse_m", False),
+        ("multi-start Euclidean RMS [m]", "ms_rollout_pos_euclid_rms_m", False),
+        ("multi-start Euclidean max, start mean [m]", "ms_rollout_pos_euclid_max_m", False)],
+        note="Per-axis RMS: over n, e and d together (Table 5's column); Euclidean: the "
+             "distance from the recorded position, sqrt(3) x the per-axis RMS for equal "
+             "axes; max: each trajectory's largest distance, averaged over trajectories.")
     if any(k.endswith("/picp95") for k in metrics):
         lines += subset_table("One-step uncertainty (Table 8)", [
             ("NLL per element [nat]", "nll", False), ("PICP90 [-]", "picp90", False),

@@ -1,14 +1,13 @@
 """Rollout uncertainty: interval scores of multi-start rollouts per horizon and group, and
 their horizon-dependent calibration, fitted on val rollouts only (docs/uncertainty.md).
 
-A *start* is a point of an episode where a rollout begins from the clean record (the H
-samples before it are the warm start); starts sit every ``start_every_s`` after the first
-warm start, as long as a rollout of the longest horizon fits (an episode too short for that
-gets one start, rolled to its end). A predictive *distribution* of the rollout is given as
-its moments at every step, ``center`` and ``std`` (B, n, 12): from trajectory sampling
-(`sampled_moments`, the particles of the Gaussian head) or from a seed ensemble
-(`ustar.eval.ensemble`). Its central interval at coverage c is ``center ± z_c · s · std``,
-with s = 1 raw and s = the fitted scale calibrated.
+Its starts are the multi-start grid of `ustar.eval.multistart` (``evaluation.multi_start``:
+a start every ``start_every_s`` after the first warm start, each rolled ``horizon_s``; an
+episode too short for that gets one start, rolled to its end). A predictive
+*distribution* of the rollout is given as its moments at every step, ``center`` and
+``std`` (B, n, 12): from trajectory sampling (`sampled_moments`, the particles of the
+Gaussian head) or from a seed ensemble (`ustar.eval.ensemble`). Its central interval at
+coverage c is ``center ± z_c · s · std``, with s = 1 raw and s = the fitted scale calibrated.
 
 Scored at each horizon h of ``evaluation.horizons_s`` (the state h seconds after the start),
 pooled over the starts that reach h and the states of a group:
@@ -53,9 +52,10 @@ from ustar.eval.calibration import (
     save_calibration,
 )
 from ustar.eval.calibration import check_settings as check_calibration
-from ustar.eval.evaluate import diverged_mask
+from ustar.eval.multistart import Start, cut_diverged, start_batches, start_inputs, subset_starts
+from ustar.eval.multistart import check_settings as check_starts
 from ustar.metrics.functional import gaussian_z
-from ustar.models.rollout import NoVarianceHeadError, Predictor, rollout, sample_rollout
+from ustar.models.rollout import NoVarianceHeadError, Predictor, sample_rollout
 
 #: The disjoint groups the rollout calibration pools (the dynamic group is velocity + rates).
 FIT_GROUPS = ("velocity", "rates", "attitude", "position")
@@ -66,16 +66,6 @@ METHOD = "conformal_scale"
 
 class RolloutCalibrationError(UserError):
     """A stored rollout calibration that does not fit this evaluation."""
-
-
-@dataclass(frozen=True)
-class Start:
-    """One rollout start: episode `episode` (index into the subset's list), first predicted
-    sample `index`, and the number of predicted `steps`."""
-
-    episode: int
-    index: int
-    steps: int
 
 
 @dataclass
@@ -99,50 +89,6 @@ class Moments:
 def horizon_steps(horizons_s: Sequence[float], dt: float) -> dict[str, int]:
     """Horizon label (``"0.5s"``, as in ``rollout_err@0.5s``) -> step count."""
     return {f"{float(h):g}s": round(float(h) / dt) for h in horizons_s}
-
-
-def rollout_starts(episodes: Sequence[Episode], history: int, every: int,
-                   steps: int) -> list[Start]:
-    """Starts every `every` samples from the first warm start on, each rolled `steps` steps
-    (an episode shorter than H + steps gets one start, rolled to its end)."""
-    if every < 1 or steps < 1:
-        raise ValueError(f"rollout starts need every >= 1 and steps >= 1, got {every}, {steps}")
-    out = []
-    for i, ep in enumerate(episodes):
-        if ep.length < history + 1:
-            continue
-        if ep.length < history + steps:
-            out.append(Start(i, history, ep.length - history))
-            continue
-        out += [Start(i, s, steps) for s in range(history, ep.length - steps + 1, every)]
-    return out
-
-
-def _groups(starts: Sequence[Start], batch: int) -> list[list[int]]:
-    """Start indices in batches of equal steps, at most `batch` starts each."""
-    by_steps: dict[int, list[int]] = {}
-    for j, s in enumerate(starts):
-        by_steps.setdefault(s.steps, []).append(j)
-    return [idx[a:a + batch] for _, idx in sorted(by_steps.items())
-            for a in range(0, len(idx), batch)]
-
-
-def _inputs(episodes: Sequence[Episode], starts: Sequence[Start], history: int,
-            device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
-    """Warm starts, the record of controls and wind, and the true states of equal-step starts."""
-    n = starts[0].steps
-    def cut(key: str, a: int, b: int) -> np.ndarray:
-        return np.stack([getattr(episodes[s.episode], key)[s.index + a:s.index + b]
-                         for s in starts])
-    t = lambda x: torch.from_numpy(x).float().to(device)  # noqa: E731
-    return (t(cut("states", -history, 0)), t(cut("controls", -history, n - 1)),
-            t(cut("wind", -history, n - 1)), cut("states", 0, n).astype(np.float64))
-
-
-def _cut_diverged(pred: np.ndarray, truth: np.ndarray, limits: Mapping[str, float]) -> np.ndarray:
-    """NaN from each trajectory's first diverged step on (SPEC §4). pred (..., n, 12)."""
-    bad = np.logical_or.accumulate(diverged_mask(pred, truth, dict(limits)), axis=-1)
-    return np.where(bad[..., None], np.nan, pred)
 
 
 def _empty(starts: list[Start]) -> Moments:
@@ -172,12 +118,12 @@ def sampled_moments(net: Predictor, episodes: Sequence[Episode], starts: list[St
     `particles` rows (the batch size changes which draw goes where, not their law).
     """
     out = _empty(starts)
-    for idx in _groups(starts, batch_starts):
+    for idx in start_batches(starts, batch_starts):
         group = [starts[j] for j in idx]
-        s, c, w, truth = _inputs(episodes, group, history, device)
+        s, c, w, truth = start_inputs(episodes, group, history, device)
         n = group[0].steps
         x = sample_rollout(net, s, c, w, n, particles, generator).double().cpu().numpy()
-        x = _cut_diverged(x, truth[:, None], limits)  # (b, N, n, 12)
+        x = cut_diverged(x, truth[:, None], limits)  # (b, N, n, 12)
         alive = np.isfinite(x).all(axis=-1).sum(axis=1)  # (b, n)
         with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all particles diverged
@@ -186,24 +132,6 @@ def sampled_moments(net: Predictor, episodes: Sequence[Episode], starts: list[St
         out.truth[idx, :n] = truth
         out.diverged[idx, :n] = 1.0 - alive / particles
     return out
-
-
-@torch.no_grad()
-def deterministic_rollouts(net: Predictor, episodes: Sequence[Episode], starts: list[Start],
-                           history: int, limits: Mapping[str, float], batch_starts: int,
-                           device: torch.device) -> tuple[np.ndarray, np.ndarray]:
-    """The mean rollout from every start, NaN after divergence, and the truth (B, n, 12)."""
-    n_max = max(s.steps for s in starts)
-    pred = np.full((len(starts), n_max, len(STATE_NAMES)), np.nan)
-    truth = pred.copy()
-    for idx in _groups(starts, batch_starts):
-        group = [starts[j] for j in idx]
-        s, c, w, tr = _inputs(episodes, group, history, device)
-        n = group[0].steps
-        mean = rollout(net, s, c, w, n)["mean"].double().cpu().numpy()
-        pred[idx, :n] = _cut_diverged(mean, tr, limits)
-        truth[idx, :n] = tr
-    return pred, truth
 
 
 def _at(a: np.ndarray, n: int) -> np.ndarray:
@@ -375,10 +303,7 @@ def check_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
     if r.get("particles") < 2:
         raise RolloutCalibrationError(
             "evaluation.rollout_uncertainty.particles=1: the particles' spread needs >= 2")
-    every = r.get("start_every_s")
-    if isinstance(every, bool) or not isinstance(every, int | float) or not every > 0:
-        raise RolloutCalibrationError(
-            f"evaluation.rollout_uncertainty.start_every_s={every!r}: a positive number [s]")
+    check_starts(settings)
     c = r.get("coverage")
     if isinstance(c, bool) or not isinstance(c, int | float) or not 0 < c < 1:
         raise RolloutCalibrationError(
@@ -400,14 +325,6 @@ class RolloutUncertainty:
     moments: dict[str, Moments]
     scale: np.ndarray | None
     episodes: dict[str, Sequence[Episode]]
-
-
-def subset_starts(episodes: Sequence[Episode], history: int, dt: float,
-                  settings: Mapping[str, Any]) -> list[Start]:
-    """The multi-start grid of `rollout_starts` from the evaluation settings."""
-    r = settings["rollout_uncertainty"]
-    return rollout_starts(episodes, history, max(1, round(float(r["start_every_s"]) / dt)),
-                          round(max(map(float, settings["horizons_s"])) / dt))
 
 
 def score_subsets(moments_of: MomentsOf, subsets: Mapping[str, Sequence[Episode]],
@@ -512,7 +429,8 @@ def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
             fit = fit_on_val(moments_of, episodes, history, dt, settings, {
                 "subset": FIT_SUBSET, "episodes": [e.id for e in episodes],
                 "data_root": str(root), "particles": int(r["particles"]),
-                "seed": int(r["seed"]), "start_every_s": float(r["start_every_s"])})
+                "seed": int(r["seed"]),
+                "start_every_s": float(settings["multi_start"]["start_every_s"])})
             fitted = cal.fitted_on if cal is not None else FittedOn(
                 FIT_SUBSET, [e.id for e in episodes], str(root))
             save_calibration(run_dir, Calibration(identity, fitted,

@@ -1,14 +1,25 @@
-"""Seed statistics of SPEC §4: means, SD, Student t intervals, paired differences.
+"""Seed statistics of SPEC §4 (means, SD, Student t intervals, paired differences) and the
+episode-level bootstrap over test episodes.
 
 A "table" here is ``{variant: {seed: value}}`` for one metric. Intervals are two-sided
 Student t intervals with n - 1 degrees of freedom: ``mean ± t_{1-α/2, n-1} · SD / √n``,
 SD with denominator n - 1. Paired differences are ``variant - reference`` on the seeds
 both have (the paper's "E2 minus E5").
+
+The episode bootstrap (`episode_bootstrap`, `paired_bootstrap`) resamples test episodes
+with replacement, holding the training seeds fixed: its interval covers the test-set
+sampling variance of a metric (which episodes were drawn), not the training-seed variance
+of the t intervals. A metric is recomputed from per-episode values on each resample:
+RMS-type metrics as the root of the mean of the squared per-episode values, others as
+their mean (`episode_statistic`); a variant with several seeds contributes the mean of its
+seeds' statistics. The same resampled episode indices serve every variant, so differences
+are paired on the same episodes. Intervals are percentile intervals.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -16,9 +27,14 @@ import numpy as np
 from scipy import stats
 
 __all__ = [
+    "BootstrapSummary",
     "SeedSummary",
     "best_variant_per_seed",
+    "bootstrap_indices",
     "clear_minimum",
+    "episode_bootstrap",
+    "episode_statistic",
+    "paired_bootstrap",
     "paired_differences",
     "seed_summary",
     "spearman",
@@ -172,3 +188,95 @@ def spearman(x: Sequence[float] | np.ndarray,
         return math.nan, math.nan
     res = stats.spearmanr(a, b)
     return float(res.statistic), float(res.pvalue)
+
+
+# --------------------------------------------------------------------- episode bootstrap
+@dataclass(frozen=True)
+class BootstrapSummary:
+    """A statistic over test episodes, its percentile bootstrap interval, and what it rests
+    on: `episodes` resampled (those with a value in every run) `resamples` times."""
+
+    episodes: int
+    estimate: float
+    ci_low: float
+    ci_high: float
+    confidence: float
+    resamples: int
+
+
+def episode_statistic(metric: str) -> str:
+    """How per-episode values of `metric` pool into the subset's value: "rms" for root-mean-
+    square errors (``..rmse..``, ``.._rms_..``, ``rollout_err@..``: the root of the mean of
+    squares), else "mean" (coverage, per-episode maxima)."""
+    name = metric.rsplit("/", 1)[-1]
+    return "rms" if ("rmse" in name or "_rms_" in name or "err@" in name) else "mean"
+
+
+def bootstrap_indices(n: int, resamples: int, seed: int) -> np.ndarray:
+    """(resamples, n) episode indices drawn with replacement (seeded: same seed, same draws)."""
+    if n < 1 or resamples < 1:
+        raise ValueError(f"a bootstrap needs >= 1 episode and resample, got {n}, {resamples}")
+    return np.random.default_rng(int(seed)).integers(0, n, size=(int(resamples), n))
+
+
+def _pooled(values: np.ndarray, idx: np.ndarray | None, kind: str) -> np.ndarray:
+    """The statistic of (seeds, episodes) values on resamples `idx` (B, n) (None: the sample
+    itself), averaged over seeds: (B,) or ()."""
+    x = values if idx is None else values[:, idx]  # (S, n) or (S, B, n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a resample of NaN episodes only
+        per_seed = np.sqrt(np.nanmean(x**2, axis=-1)) if kind == "rms" \
+            else np.nanmean(x, axis=-1)
+    return per_seed.mean(axis=0)
+
+
+def _interval(estimate: float, draws: np.ndarray, n: int, confidence: float,
+              resamples: int) -> BootstrapSummary:
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    alpha = 1.0 - confidence
+    finite = draws[np.isfinite(draws)]
+    lo, hi = (np.quantile(finite, [alpha / 2, 1 - alpha / 2]) if finite.size
+              else (math.nan, math.nan))
+    return BootstrapSummary(n, float(estimate), float(lo), float(hi), float(confidence),
+                            int(resamples))
+
+
+def _as_seeds(values: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    x = np.asarray(values, dtype=np.float64)
+    return x[None] if x.ndim == 1 else x
+
+
+def episode_bootstrap(values: Sequence[Sequence[float]] | np.ndarray, kind: str,
+                      confidence: float = 0.95, resamples: int = 2000,
+                      seed: int = 0) -> BootstrapSummary:
+    """Percentile bootstrap interval over episodes of one variant's metric.
+
+    Args:
+        values: per-episode values (n,) of one run, or (seeds, n) of several runs on the
+            same episodes in the same order; NaN (a diverged episode) is left out.
+        kind: "rms" or "mean" (`episode_statistic`).
+        confidence: interval level in (0, 1).
+        resamples: bootstrap resamples.
+        seed: seed of the resampled indices (`bootstrap_indices`).
+    """
+    x = _as_seeds(values)
+    idx = bootstrap_indices(x.shape[1], resamples, seed)
+    return _interval(float(_pooled(x, None, kind)), _pooled(x, idx, kind), x.shape[1],
+                     confidence, resamples)
+
+
+def paired_bootstrap(values: Sequence[Sequence[float]] | np.ndarray,
+                     reference: Sequence[Sequence[float]] | np.ndarray, kind: str,
+                     confidence: float = 0.95, resamples: int = 2000,
+                     seed: int = 0) -> BootstrapSummary:
+    """Paired bootstrap of ``statistic(values) - statistic(reference)`` on the same resampled
+    episodes (both (n,) or (seeds, n), episodes in the same order)."""
+    a, b = _as_seeds(values), _as_seeds(reference)
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"a paired bootstrap needs the same episodes, got {a.shape[1]} and "
+                         f"{b.shape[1]}")
+    idx = bootstrap_indices(a.shape[1], resamples, seed)
+    est = float(_pooled(a, None, kind) - _pooled(b, None, kind))
+    return _interval(est, _pooled(a, idx, kind) - _pooled(b, idx, kind), a.shape[1],
+                     confidence, resamples)

@@ -14,7 +14,7 @@ import numpy as np
 
 from ustar.channels import STATE_GROUPS, STATE_NAMES, UNITS, group_unit, rate_unit
 from ustar.eval.figures import plot_seed_intervals, plot_variant_comparison, save_figure
-from ustar.eval.stats import SeedSummary, clear_minimum
+from ustar.eval.stats import BootstrapSummary, SeedSummary, clear_minimum
 from ustar.runs import RunRecord, variant_key
 
 FIG12_NAME = "fig12_variant_comparison.png"
@@ -26,6 +26,28 @@ TABLE10_METRICS: tuple[str, ...] = (
     "test/rollout_rmse@20s",
 )
 NAN = math.nan
+#: the subset of the horizon, survival and position tables of summary.md
+TABLE_SUBSET = "test"
+#: metric names (after ``<subset>/``) of those tables; ``@<h>s`` keys by prefix
+_TABLE_PREFIXES = ("rollout_rmse@", "rollout_err@", "rollout_episodes@", "ms_rollout_rmse@",
+                   "ms_rollout_err@", "ms_rollout_starts@")
+POSITION_KEYS: tuple[tuple[str, str], ...] = (
+    ("rollout_pos_rmse_m", "per-axis RMS [m]"),
+    ("rollout_pos_euclid_rms_m", "Euclidean RMS [m]"),
+    ("rollout_pos_euclid_max_m", "Euclidean max per trajectory, mean [m]"),
+)
+_TABLE_NAMES = {"diverged_episodes", "ms_diverged_starts", "ms_starts",
+                *(k for k, _ in POSITION_KEYS), *(f"ms_{k}" for k, _ in POSITION_KEYS)}
+POSITION_NOTE = ("Position columns: `rollout_pos_rmse_m` is the per-axis RMS over n, e, d; "
+                 "`rollout_pos_euclid_rms_m` the RMS of the Euclidean distance (sqrt(3) x "
+                 "the per-axis RMS for equal axes); `..._euclid_max_m` each trajectory's "
+                 "largest distance, averaged. `ms_` keys: multi-start rollouts.")
+
+
+def is_table_key(key: str) -> bool:
+    """Whether `key` feeds summary.md's horizon, survival or position tables."""
+    subset, _, name = key.partition("/")
+    return subset == TABLE_SUBSET and (name in _TABLE_NAMES or name.startswith(_TABLE_PREFIXES))
 
 
 def metric_direction(metric: str) -> str | None:
@@ -97,9 +119,11 @@ def _fmt(x: float, digits: int = 4) -> str:
     return "–" if not math.isfinite(x) else f"{x:.{digits}g}"
 
 
-def _fmt_summary(s: SeedSummary | None, n_runs: int) -> str:
+def _fmt_summary(s: SeedSummary | None, n_runs: int, fixed: bool = False) -> str:
     if s is None or s.n == 0:
         return f"– (n=0/{n_runs})"
+    if fixed:
+        return f"{_fmt(s.mean)} (deterministic, n=1)"
     n = f"n={s.n}" if s.n == n_runs else f"n={s.n}/{n_runs}"
     if s.n == 1:
         return f"{_fmt(s.mean)} ({n})"
@@ -191,10 +215,48 @@ def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[
     return save_figure(fig, path, dpi=dpi)
 
 
+def _fmt_boot(b: BootstrapSummary | None, digits: int = 4) -> str:
+    if b is None or not math.isfinite(b.estimate):
+        return "–"
+    return f"{_fmt(b.estimate, digits)} [{_fmt(b.ci_low, digits)}, {_fmt(b.ci_high, digits)}]"
+
+
+def _fmt_diff(d: SeedSummary | None, b: BootstrapSummary | None) -> str:
+    """A paired difference: seed mean [paired t] (pairs); episodes [paired bootstrap]."""
+    if d is None or d.n == 0:
+        cell = "– (no shared seed)"
+    elif d.n == 1:
+        cell = f"{_fmt(d.mean, 3)} (1 pair)"
+    else:
+        cell = f"{_fmt(d.mean, 3)} [{_fmt(d.ci_low, 3)}, {_fmt(d.ci_high, 3)}] ({d.n} pairs)"
+    if b is not None and math.isfinite(b.ci_low):
+        cell += f"; episodes [{_fmt(b.ci_low, 3)}, {_fmt(b.ci_high, 3)}]"
+    return cell
+
+
+def _horizons(keys: Sequence[str], prefix: str) -> list[str]:
+    """The horizon labels ("0.5s", ...) of `keys` starting with `prefix`, by length."""
+    hs = {k[len(prefix):] for k in keys if k.startswith(prefix)}
+    return sorted(hs, key=lambda h: float(h.removesuffix("s")))
+
+
+def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
+                 n_runs: Mapping[str, int]) -> list[str]:
+    """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per
+    variant; columns (name, header)."""
+    extra, fixed = res["extra"], set(res["fixed"])
+    names = [(k, h) for k, h in names if f"{TABLE_SUBSET}/{k}" in extra]
+    if not names:
+        return []
+    rows = [[v] + [_fmt_summary(extra[f"{TABLE_SUBSET}/{k}"][v], n_runs[v], v in fixed)
+                   for k, _ in names] for v in res["variants"]]
+    return _md_table(["variant", *(h for _, h in names)], rows)
+
+
 def summary_markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str], reference: str,
               confidence: float, n_runs: Mapping[str, int],
-              by_key: Mapping[tuple[str, int], RunRecord]) -> str:
-    variants, repeated, seeds = res["variants"], res["repeated"], res["seeds"]
+              by_key: Mapping[tuple[str, int], RunRecord], baseline: str = "E1") -> str:
+    variants, seeds = res["variants"], res["seeds"]
     summary, differences, best = res["summary"], res["differences"], res["best"]
     rep = res["representative_seed"]
     level = f"{confidence:.0%}".replace("%", " %")
@@ -203,57 +265,113 @@ def summary_markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str],
              f"{', '.join(map(str, seeds))}; {len(res['skipped'])} skipped. Intervals: "
              f"two-sided {level} Student t on n - 1 degrees of freedom; SD with n - 1.", ""]
 
+    fixed = set(res["fixed"])
+    extra = res["extra"]
     lines += [f"## Table 9: representative seed {rep}", ""]
     rows = [[v] + [_fmt(by_key[(v, rep)].metrics.get(m, NAN)) for m in metrics]
             for v in variants if (v, rep) in by_key]
     lines += _md_table(["variant", *metrics], rows)
+    if fixed:
+        lines += [f"Deterministic variant(s) {', '.join(sorted(fixed, key=variant_key))}: "
+                  f"one run, the same model at every seed (shown at seed {rep}).", ""]
+    keys = [k for k in extra]
+    hs = _horizons(keys, f"{TABLE_SUBSET}/rollout_episodes@")
+    ms_hs = _horizons(keys, f"{TABLE_SUBSET}/ms_rollout_starts@")
+    survival = [("diverged_episodes", "diverged [episodes]"),
+                *((f"rollout_episodes@{h}", f"episodes scored @ {h}") for h in hs),
+                ("ms_starts", "multi-start starts"), ("ms_diverged_starts", "starts diverged"),
+                *((f"ms_rollout_starts@{h}", f"starts scored @ {h}") for h in ms_hs)]
+    shown = [(k, h) for k, h in survival
+             if any(math.isfinite(by_key[(v, rep)].metrics.get(f"{TABLE_SUBSET}/{k}", NAN))
+                    for v in variants if (v, rep) in by_key)]
+    if shown:
+        lines += [f"### Table 9, survival: {TABLE_SUBSET} episodes and multi-start starts "
+                  f"not diverged, seed {rep}", "",
+                  "Horizon metrics pool the trajectories still scored at h (SPEC §4 "
+                  "divergence limits); a diverged one leaves them from its divergence on.", ""]
+        rows = [[v] + [_fmt(by_key[(v, rep)].metrics.get(f"{TABLE_SUBSET}/{k}", NAN))
+                       for k, _ in shown] for v in variants if (v, rep) in by_key]
+        lines += _md_table(["variant", *(h for _, h in shown)], rows)
 
     lines += [f"## Table 10: mean ± SD [{level} t interval] over seeds", ""]
     t10 = [m for m in TABLE10_METRICS if m in metrics] or list(metrics)
-    rows = [[v] + [_fmt_summary(summary[m][v], n_runs[v]) for m in t10] for v in variants]
+    rows = [[v] + [_fmt_summary(summary[m][v], n_runs[v], v in fixed) for m in t10]
+            for v in variants]
     lines += _md_table(["variant", *t10], rows)
     others = [m for m in metrics if m not in t10]
     if others:
         lines += ["### Other metrics", ""]
-        rows = [[v] + [_fmt_summary(summary[m][v], n_runs[v]) for m in others]
+        rows = [[v] + [_fmt_summary(summary[m][v], n_runs[v], v in fixed) for m in others]
                 for v in variants]
         lines += _md_table(["variant", *others], rows)
-    singles = [v for v in variants if n_runs[v] == 1]
+    lines += [POSITION_NOTE, ""]
+    singles = [v for v in variants if n_runs[v] == 1 and v not in fixed]
     if singles:
         lines += [f"Single-seed variant(s) {', '.join(singles)}: mean only (n=1), no SD or "
-                  "interval; left out of the best-per-seed ranking and Figure 14.", ""]
+                  "interval; left out of Figure 14.", ""]
 
-    lines += [f"## Paired differences against {reference} (variant - {reference})", ""]
-    if reference not in variants:
-        lines += [f"Reference variant {reference} has no evaluated run: no paired "
-                  "differences.", ""]
+    boot = res["bootstrap"]
+    booted = [m for m in metrics if boot.get(m)]
+    lines += [f"## Table 10, test-episode intervals: {level} episode bootstrap", ""]
+    if booted:
+        n_ep = sorted({b.episodes for m in booted for b in boot[m].values()})
+        lines += [f"Statistic [percentile interval] over {res['resamples']} resamples of the "
+                  f"{'/'.join(map(str, n_ep))} test episodes, training seeds held fixed (a "
+                  "variant's value is its seed mean): this interval covers which test "
+                  "episodes were drawn; the t intervals above cover the training seeds.", ""]
+        rows = [[v] + [_fmt_boot(boot[m].get(v)) for m in booted] for v in variants]
+        lines += _md_table(["variant", *booted], rows)
     else:
-        rows = []
-        for v in variants:
-            if v == reference:
-                continue
-            row = [v]
-            for m in metrics:
-                d = differences[m][v]
-                if d.n == 0:
-                    row.append("– (no shared seed)")
-                elif d.n == 1:
-                    row.append(f"{_fmt(d.mean, 3)} (1 pair)")
-                else:
-                    row.append(f"{_fmt(d.mean, 3)} [{_fmt(d.ci_low, 3)}, {_fmt(d.ci_high, 3)}]"
-                               f" ({d.n} pairs)")
-            rows.append(row)
+        lines += ["No run has eval/per_episode.csv columns for these metrics.", ""]
+
+    for title, prefix in (("whole-episode rollout (SPEC §4)", "rollout"),
+                          ("multi-start rollouts", "ms_rollout")):
+        rmse_h = _horizons(keys, f"{TABLE_SUBSET}/{prefix}_rmse@")
+        err_h = _horizons(keys, f"{TABLE_SUBSET}/{prefix}_err@")
+        if rmse_h:
+            lines += [f"## RMSE over [0, h], {title}: {TABLE_SUBSET}, mean over seeds "
+                      "[norm.]", ""]
+            lines += _extra_table(res, [(f"{prefix}_rmse@{h}", f"h = {h}") for h in rmse_h],
+                                  n_runs)
+        if err_h:
+            lines += [f"## Error at h (`{prefix}_err@h`), {title}: {TABLE_SUBSET}, mean over "
+                      "seeds [norm.]", "", "The all-state RMSE of the states exactly h "
+                      "after the start, not averaged over [0, h].", ""]
+            lines += _extra_table(res, [(f"{prefix}_err@{h}", f"h = {h}") for h in err_h],
+                                  n_runs)
+    pos = [(k, f"{h}") for k, h in POSITION_KEYS] + \
+        [(f"ms_{k}", f"multi-start {h}") for k, h in POSITION_KEYS]
+    table = _extra_table(res, pos, n_runs)
+    if table:
+        lines += [f"## Rollout position error: {TABLE_SUBSET}, mean over seeds", "",
+                  POSITION_NOTE, "", *table]
+
+    for against, diffs, bdiffs in (
+            (reference, differences, res["bootstrap_differences"]),
+            (baseline, res["baseline_differences"], res["bootstrap_baseline_differences"])):
+        lines += [f"## Paired differences against {against} (variant - {against})", ""]
+        if against not in variants:
+            lines += [f"{'Reference' if against == reference else 'Baseline'} variant "
+                      f"{against} has no evaluated run: no paired differences.", ""]
+            continue
+        lines += [f"Seed mean of the differences [paired {level} t interval over seeds] "
+                  "(pairs); episodes: the paired episode-bootstrap interval of the "
+                  "difference on the same test episodes. A deterministic variant pairs "
+                  "with every seed of the other.", ""]
+        rows = [[v] + [_fmt_diff(diffs[m].get(v), bdiffs.get(m, {}).get(v)) for m in metrics]
+                for v in variants if v != against]
         lines += _md_table(["variant", *metrics], rows)
 
     lines += ["## Best variant per seed", ""]
     ranked = [m for m in metrics if m in best]
     if ranked:
-        lines += [f"Lowest value among the variants with two or more seeds "
-                  f"({', '.join(repeated)}); a missing or diverged value never wins.", ""]
+        lines += ["Lowest value among every variant with a value at that seed (a "
+                  "deterministic variant's one value at every seed); a missing or diverged "
+                  "value never wins.", ""]
         rows = [[m] + [best[m].get(s, "–") for s in seeds] for m in ranked]
         lines += _md_table(["metric", *(f"seed {s}" for s in seeds)], rows)
     else:
-        lines += ["No variant has two or more evaluated seeds (or no metric has a best).", ""]
+        lines += ["No metric has a best.", ""]
     unranked = [m for m in metrics if metric_direction(m) is None]
     if unranked:
         lines += [f"Not ranked (best at the nominal level, not an extreme): "
