@@ -46,6 +46,7 @@ from ustar.data.episodes import (
     write_episode,
 )
 from ustar.data.generation import sim
+from ustar.data.generation.sampling import subset_ids
 from ustar.data.generation.validate import validate_spec
 
 
@@ -212,8 +213,8 @@ def _versions() -> dict[str, str]:
 
 def _fresh_manifest(spec: dict[str, Any], root: Path) -> dict[str, Any]:
     episodes = []
-    for name, sub in spec["subsets"].items():
-        for i in range(sub["first_id"], sub["first_id"] + sub["count"]):
+    for name in spec["subsets"]:
+        for i in subset_ids(spec, name):
             episodes.append({"id": i, "subset": name, "file": episode_file(name, i),
                              "sha256": None, "params": None})
     return {"format": FORMAT, **_versions(), "seed": spec["seed"], "config": spec,
@@ -320,7 +321,7 @@ def summary(root: str | os.PathLike[str]) -> list[str]:
     lines = []
     for name, sub in sorted(manifest["subsets"].items(), key=lambda kv: kv[1]["first_id"]):
         eps = [e for e in manifest["episodes"] if e["subset"] == name and e["params"]]
-        first, count = sub["first_id"], sub["count"]
+        count = sub["count"]
         if not eps:
             lines.append(f"{name:<10} 0/{count} episodes")
             continue
@@ -330,7 +331,15 @@ def summary(root: str | os.PathLike[str]) -> list[str]:
             prof[e["params"]["profile"]["name"]] = prof.get(e["params"]["profile"]["name"], 0) + 1
         steps = round(manifest["config"]["episode_s"] / manifest["config"]["dt"])
         delays = sorted({e["params"]["delay_steps"] for e in eps})
-        lines.append(f"{name:<10} {len(eps)}/{count} episodes (ids {first}-{first + count - 1}), "
+        ids = sorted(e["id"] for e in manifest["episodes"] if e["subset"] == name)
+        runs = [[ids[0], ids[0]]]
+        for i in ids[1:]:  # contiguous runs: a raised count overflows its block
+            if i == runs[-1][1] + 1:
+                runs[-1][1] = i
+            else:
+                runs.append([i, i])
+        spans = ", ".join(f"{a}-{b}" for a, b in runs)
+        lines.append(f"{name:<10} {len(eps)}/{count} episodes (ids {spans}), "
                      f"{len(eps) * steps} transitions, airspeed {min(kt):.1f}-{max(kt):.1f} kt, "
                      f"delay {delays[0]}-{delays[-1]} steps, profiles {prof}")
     return lines

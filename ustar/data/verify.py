@@ -19,6 +19,7 @@ from ustar.data.episodes import (
     nonfinite_problem,
     read_manifest,
 )
+from ustar.data.generation.sampling import subset_ids
 
 
 def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
@@ -34,7 +35,8 @@ def verify_dataset(root: str | Path, checksums: bool = True) -> list[str]:
     ids = {e["id"] for e in manifest["episodes"]}
     subsets = manifest.get("subsets")  # a PX4 conversion lists names only
     for name, sub in (subsets if isinstance(subsets, dict) else {}).items():
-        wanted = range(sub["first_id"], sub["first_id"] + sub["count"])
+        wanted = subset_ids(config, name) if name in config.get("subsets", {}) \
+            else range(sub["first_id"], sub["first_id"] + sub["count"])
         missing = [i for i in wanted if i not in ids]
         if missing:
             problems.append(f"manifest: subset {name} lacks episode ids {missing}")

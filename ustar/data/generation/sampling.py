@@ -17,11 +17,44 @@ STREAMS = ("trim", "perturbation", "profile", "excitation", "wind_params", "scal
            "wind", "noise")
 
 
+#: ids of the episodes beyond a subset's block start at (first_id + 1) x this
+OVERFLOW_STRIDE = 1000
+
+
+def subset_block(spec: dict[str, Any], name: str) -> int | None:
+    """How many ids follow a subset's ``first_id`` before the next subset's ``first_id``
+    (None for the last subset): the room of its contiguous block of ids."""
+    first = spec["subsets"][name]["first_id"]
+    above = [s["first_id"] for s in spec["subsets"].values() if s["first_id"] > first]
+    return min(above) - first if above else None
+
+
+def episode_id_at(spec: dict[str, Any], name: str, index: int) -> int:
+    """The global id of episode `index` of subset `name`.
+
+    Inside the subset's block (`subset_block`) it is ``first_id + index``, as always;
+    an episode beyond the block (a raised ``count``, e.g. a 50-episode test set) gets
+    ``(first_id + 1) * OVERFLOW_STRIDE + index``. Ids, and with them the random streams
+    (one per id), never depend on any subset's count: raising a count adds episodes and
+    changes none of the others.
+    """
+    first = spec["subsets"][name]["first_id"]
+    block = subset_block(spec, name)
+    return first + index if block is None or index < block \
+        else (first + 1) * OVERFLOW_STRIDE + index
+
+
+def subset_ids(spec: dict[str, Any], name: str) -> list[int]:
+    """The ids of a subset's ``count`` episodes, in index order (`episode_id_at`)."""
+    return [episode_id_at(spec, name, i) for i in range(spec["subsets"][name]["count"])]
+
+
 def episode_index(spec: dict[str, Any], episode_id: int) -> tuple[str, int]:
     """(subset name, index inside the subset) of a global episode id."""
-    for name, sub in spec["subsets"].items():
-        if sub["first_id"] <= episode_id < sub["first_id"] + sub["count"]:
-            return name, episode_id - sub["first_id"]
+    for name in spec["subsets"]:
+        ids = subset_ids(spec, name)
+        if episode_id in ids:
+            return name, ids.index(episode_id)
     ranges = {n: [s["first_id"], s["first_id"] + s["count"] - 1]
               for n, s in spec["subsets"].items()}
     raise ValueError(f"episode id {episode_id} is in no subset; subsets hold ids {ranges}")
@@ -31,7 +64,7 @@ def stream_id(spec: dict[str, Any], episode_id: int) -> int:
     """Id whose random stream the episode uses (its own, or its `stream_from` twin's)."""
     name, index = episode_index(spec, episode_id)
     src = spec["subsets"][name].get("stream_from")
-    return spec["subsets"][src]["first_id"] + index if src else episode_id
+    return episode_id_at(spec, src, index) if src else episode_id
 
 
 def streams(spec: dict[str, Any], episode_id: int) -> dict[str, np.random.Generator]:

@@ -11,6 +11,7 @@ from typing import Any, NoReturn
 
 from ustar.channels import CONTROL_NAMES, STATE_GROUPS
 from ustar.data.generation.maneuvers import PROFILE_KINDS
+from ustar.data.generation.sampling import subset_ids
 
 SUBSET_RANGES = {  # key -> (lower bound of lo, upper bound of hi, strictly positive)
     "wind_mean_ne_mps": (-math.inf, math.inf, False),
@@ -175,15 +176,17 @@ def _validate_subsets(spec: dict[str, Any], inertia_floor: float | None) -> None
         from ustar.data.generation.sim import mass_reference
 
         inertia_floor = floor_of(mass_reference(spec))
+    for name, sub in subsets.items():  # every first_id first: the id blocks depend on all
+        _int(f"subsets.{name}.first_id", sub.get("first_id"))
+        _int(f"subsets.{name}.count", sub.get("count"))
     taken: dict[int, str] = {}
     for name, sub in subsets.items():
         key = f"subsets.{name}"
-        first = _int(f"{key}.first_id", sub.get("first_id"))
-        count = _int(f"{key}.count", sub.get("count"))
-        for i in range(first, first + count):
+        first, count = sub["first_id"], sub["count"]
+        for i in subset_ids(spec, name):  # beyond its block a subset's ids overflow
             if i in taken:
-                _fail(f"{key}.first_id", first, f"ids {first}..{first + count - 1} overlap "
-                      f"subset {taken[i]!r} at id {i}", "disjoint id ranges")
+                _fail(f"{key}.first_id", first, f"ids of {name!r} overlap "
+                      f"subset {taken[i]!r} at id {i}", "distinct first_id values")
             taken[i] = name
         for rk, (lo, hi, strict) in SUBSET_RANGES.items():
             _range(f"{key}.{rk}", sub.get(rk), lo, hi, strict)
