@@ -32,6 +32,7 @@ from ustar.data.episodes import (
     resolve_generator,
 )
 from ustar.data.generate import CONF_DIR
+from ustar.data.own import split_folder
 from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -162,7 +163,17 @@ def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
 def check_dataset_config(cfg: DictConfig) -> None:
     """Refuse a dataset folder made with another data.generator config before any work,
     and replace ``data.generator=from_manifest`` by the config the folder records, so that
-    the checks below and the run's config.yaml see the config of the data trained on."""
+    the checks below and the run's config.yaml see the config of the data trained on.
+
+    Own flights (``data=px4``, ``data=own``: a ``data.split`` config) have no generator:
+    ``data.root`` becomes the folder of the split of that folder, which the run records
+    (``data.source`` keeps the folder split; `ustar.data.own`)."""
+    if "split" in cfg.data:
+        if cfg.data.get("split") is not None and cfg.data.get("source") is None:
+            split = to_plain(cfg.data.split)
+            cfg.data.source = str(Path(str(cfg.data.root)).expanduser().resolve())
+            cfg.data.root = str(split_folder(cfg.data.source, split, cfg.data.get("split_root")))
+        return
     generator = to_plain(cfg.data.generator)
     try:
         root = str(cfg.data.root)
@@ -207,10 +218,10 @@ def validate(cfg: DictConfig) -> Plan:
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
-    gen = cfg.data.generator
-    samples = round(float(gen.episode_s) / float(gen.dt)) + 1
+    gen = cfg.data.get("generator")  # own flights: checked on the episodes when loaded
     horizon = schedule.max_horizon if schedule is not None else 1
-    if int(cfg.data.history) + horizon > samples:
+    samples = None if gen is None else round(float(gen.episode_s) / float(gen.dt)) + 1
+    if samples is not None and int(cfg.data.history) + horizon > samples:
         raise ConfigError(f"history {cfg.data.history} + rollout horizon {horizon} needs "
                           f"{int(cfg.data.history) + horizon} samples, but an episode of "
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
@@ -238,7 +249,8 @@ def load_weights(module: DynamicsModule, path: Path) -> None:
 def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
     """The data module of `cfg` serving `horizon` training targets."""
     spec = to_plain(cfg.data)
-    spec.pop("dt")
+    if "split" not in spec:  # generated data: its time step is the generator's, checked there
+        spec.pop("dt")
     spec.update(horizon=horizon, seed=int(cfg.seed))
     return build(spec)
 
@@ -264,6 +276,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if plan.init is not None:
         log.info("starting from the weights of %s", plan.init)
         load_weights(module, plan.init)
+        module.net.norm.set(datamodule.stats)  # fitted on this run's own train episodes
 
     callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
     if schedule is not None:

@@ -85,6 +85,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     sampled = wants_sampling(net, settings)  # rollout-uncertainty settings refused up front
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])
+    if subsets is None and "split" in cfg.data and _same_path(root, cfg.data.root):
+        wanted = ["test"]  # own flights (ustar.data.own): the OOD subsets are JSBSim's
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
     history = int(cfg.data.history)
     out = Path(out_dir) if out_dir is not None else evaluation_dir(run_dir, data_root)
