@@ -7,6 +7,8 @@ Prints the seconds to evaluate the run (every metric, figures and report; for a 
 Gaussian head this includes trajectory sampling, N = 32 particles per start, and the val
 calibration of the rollout intervals), the recursive rollout's milliseconds per step against
 one one-step forward of the same batch (all episodes of the test subset; target ratio <= 1.3),
+the evaluation rollout per step through the window and the stateful encoder path of the same
+GRU weights (issue 11: stateful / window),
 the sampled rollout's cost per particle-step at N = 1, 8, 32 particles against the
 deterministic rollout's cost per sample-step at the same total batch (target <= 1.2) and the
 one-step latency at batch 1 and 256.
@@ -29,6 +31,7 @@ from ustar.data.episodes import load_dataset
 from ustar.eval.evaluate import cost, median_ms
 from ustar.eval.run import evaluate_run, load_run
 from ustar.models.rollout import rollout, sample_rollout
+from ustar.nn.encoders import GRUEncoder
 from ustar.utils.build import to_plain
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
@@ -71,6 +74,7 @@ def main() -> None:
         per_step = median_ms(lambda: rollout(net, states, controls, wind, args.steps),
                              repeats=5, warmup=1) / args.steps
         costs = cost(net, episodes, H, settings["cost"])
+        encoders = encoder_paths(net, states, controls, wind, args.steps)
     sampling = sampling_costs(net, states, controls, wind, args.steps, args.batch) \
         if net.probabilistic else {}
     print(f"run {run_dir} ({run_cfg.name}); torch threads {torch.get_num_threads()}")
@@ -82,8 +86,32 @@ def main() -> None:
               f"{det_us:.2f} us per sample-step; ratio {sam_us / det_us:.3f} (target <= 1.2)")
     print(f"one-step forward, batch {len(episodes)}: {one:.3f} ms; rollout: {per_step:.3f} ms "
           f"per step; ratio {per_step / one:.3f} (target <= 1.3)")
+    for name, ms in encoders.items():
+        print(f"evaluation rollout, {name} encoder path: {ms:.3f} ms per step (batch "
+              f"{len(episodes)}, {args.steps} steps)")
+    if len(encoders) == 2:
+        print(f"stateful / window: {encoders['stateful'] / encoders['window']:.3f}")
     print(f"one-step latency: batch 1 {costs['cost/one_step_ms_b1']:.3f} ms, batch 256 "
           f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
+
+
+def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
+    """Milliseconds per rollout step of a GRU net's two paths over the same weights: the
+    window encoder (re-encodes H samples per step) and the stateful one (one GRU step per
+    step, model/encoder=gru_stateful), timed in turn; {} for other encoders."""
+    if not isinstance(net.encoder, GRUEncoder):
+        return {}
+    was = net.encoder.stateful
+    out: dict[str, list[float]] = {"window": [], "stateful": []}
+    for k in range(4):  # the first round warms up
+        for name in out:
+            net.encoder.stateful = name == "stateful"
+            t0 = time.perf_counter()
+            rollout(net, states, controls, wind, steps)
+            if k:
+                out[name].append(1e3 * (time.perf_counter() - t0) / steps)
+    net.encoder.stateful = was
+    return {name: float(np.median(v)) for name, v in out.items()}
 
 
 def sampling_costs(net, states, controls, wind, steps: int, batch: int, repeats: int = 3
