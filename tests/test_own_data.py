@@ -100,6 +100,15 @@ def test_split_folder_is_written_once_and_kept(px4_root: Path, tmp_path: Path) -
     with pytest.raises(DatasetError, match="holds another split"):
         SplitDataModule(str(px4_root), subsets=["px4"], split=split, dt=0.02).prepare_data()
     (folder / MANIFEST).write_bytes(first)
+    # re-converting over a folder with splits (that runs name) is refused
+    from ustar.data.px4.convert import ConversionError
+
+    with initialize_config_dir(version_base="1.3", config_dir=CONF):
+        px4 = compose("px4", overrides=[f"input={px4_root.parent / 'logs'}",
+                                        f"root={px4_root}", "overwrite=true"])
+    with pytest.raises(ConversionError, match="files the conversion did not write"):
+        convert_dataset(**arguments(px4))
+    assert (folder / MANIFEST).read_bytes() == first
     with pytest.raises(DatasetError, match=r"sampled every 0\.02 s, but data\.dt=0\.01"):
         SplitDataModule(str(px4_root), subsets=["px4"], split=split, dt=0.01).setup()
 
