@@ -1,6 +1,14 @@
 # The evaluation protocol of SPEC §4: every choice the paper leaves open (docs/evaluation.md).
+defaults:
+  - /data/inputs/wind_estimate@inputs.wind_estimate
+  - _self_
+
 subsets: [test, ood_wind, ood_param, ood_delay, ood_noise]
-diagnostic_subsets: [ood_noise]     # reported as the stored-noise diagnostic control
+diagnostic_subsets: [ood_noise]     # the stored-noise diagnostic control under clean inputs; a robustness result under observed ones
+inputs:                             # what the model reads (ustar/data/inputs.py, docs/data.md "Input modes"); another mode than the run's writes to eval/inputs=<modes>/
+  states: null                      # clean | observed; null: the run's training mode
+  wind: null                        # true | estimated | withheld; null: the run's training mode
+                                    # wind_estimate (defaults above): used when the run records none
 batch_size: 4096                    # one-step windows per forward pass (no effect on results)
 horizons_s: [0.5, 1, 2, 5, 10, 20]  # standard 0.5 1 2 5 s, extended 10 20 s
 divergence:                         # a rollout state beyond any bound is "diverged" from then on

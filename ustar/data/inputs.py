@@ -203,3 +203,66 @@ def episode_inputs(episode: Episode, modes: InputModes, seed: int
     else:
         wind = episode.wind
     return states, wind
+
+
+# -- evaluation: which modes, and what the results are labelled ---------------------------
+#: What the stored columns of a dataset kind (its manifest's ``kind``) already are: a PX4
+#: log holds the EKF's state estimates (its obs_* columns repeat them) and the log's own
+#: wind estimate, so no noise or wind-estimate model is applied on top (docs/real-flight.md).
+LOGGED: dict[str, InputModes] = {"px4": InputModes("observed", "estimated")}
+
+
+@dataclass(frozen=True)
+class EvaluationInputs:
+    """The modes of one evaluation: `modes` as asked, `applied` the transform of the stored
+    columns (a logged estimate is used as is), `trained` the run's own modes."""
+
+    modes: InputModes
+    applied: InputModes
+    trained: InputModes
+    logged: InputModes | None
+
+    @property
+    def cross_mode(self) -> bool:
+        """Evaluated in other modes than trained (asked, or forced by a logged dataset)."""
+        held = self.logged or self.modes
+        return ((self.modes.states, self.modes.wind) != (self.trained.states, self.trained.wind)
+                or (held.states, held.wind) != (self.modes.states, self.modes.wind))
+
+    def metrics(self) -> dict[str, Any]:
+        """The ``inputs/...`` keys of metrics.json that label the result."""
+        out: dict[str, Any] = {"inputs/states": self.modes.states, "inputs/wind": self.modes.wind,
+                               "inputs/trained": self.trained.label,
+                               "inputs/cross_mode": self.cross_mode,
+                               "inputs/data": ("simulated" if self.logged is None
+                                               else f"logged ({self.logged.label})")}
+        if self.applied.wind == "estimated" and self.applied.estimate is not None:
+            out.update({f"inputs/wind_estimate/{k}": v
+                        for k, v in self.applied.estimate.__dict__.items()})
+        return out
+
+
+def _mode(value: Any) -> str | None:
+    return None if value is None else ("true" if value is True else str(value))
+
+
+def evaluation_inputs(trained: Mapping[str, Any] | None, asked: Mapping[str, Any] | None,
+                      kind: str | None = None) -> EvaluationInputs:
+    """The modes to evaluate a run in.
+
+    Args:
+        trained: the run's ``data.inputs`` (None: a run from before #14, clean and true).
+        asked: ``evaluation.inputs``; a null ``states``/``wind`` takes the run's own mode,
+            a null ``wind_estimate`` the run's own estimate parameters.
+        kind: the dataset manifest's ``kind`` (``px4``: logged inputs, `LOGGED`).
+    """
+    run = input_modes(trained, "the run's data.inputs", require_estimate=False)
+    asked = dict(asked or {})
+    estimate = (trained or {}).get("wind_estimate") or asked.get("wind_estimate")
+    modes = input_modes({"states": _mode(asked.get("states")) or run.states,
+                         "wind": _mode(asked.get("wind")) or run.wind,
+                         "wind_estimate": estimate}, "evaluation.inputs")
+    logged = LOGGED.get(str(kind))
+    applied = modes if logged is None else InputModes(
+        modes.states, "true" if modes.wind == "estimated" else modes.wind)
+    return EvaluationInputs(modes, applied, run, logged)

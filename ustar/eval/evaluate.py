@@ -20,6 +20,7 @@ from torch import Tensor
 
 from ustar.channels import UNCERTAINTY_GROUPS
 from ustar.data.episodes import Episode
+from ustar.data.inputs import InputModes, episode_inputs
 from ustar.data.windows import WindowDataset
 from ustar.eval.calibration import OneStepCalibration
 from ustar.eval.maneuver import maneuver_score, segments
@@ -92,14 +93,18 @@ class SubsetResult:
 
 @torch.no_grad()
 def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
-                         batch_size: int) -> dict[str, np.ndarray]:
-    """One-step predictions of every window, in episode then time order.
+                         batch_size: int, inputs: InputModes | None = None,
+                         seed: int = 0) -> dict[str, np.ndarray]:
+    """One-step predictions of every window, in episode then time order, the history
+    holding `inputs` (`ustar.data.inputs`; None: clean states and true wind; `seed` the
+    dataset's) and the targets the clean states.
 
     Returns arrays with one row per window: ``mean`` (N, 12), ``std`` (N, 12) if any,
-    ``target`` (N, 12), ``x`` (N, 12) the current state, ``wind`` (N, 3) the current wind,
+    ``target`` (N, 12), ``x`` (N, 12) the current input state, ``wind`` (N, 3) the current
+    input wind,
     and gated models' ``gate``, ``physics``, ``residual``, ``physics_raw`` (N, 6).
     """
-    data = WindowDataset(episodes, history, 1)
+    data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed)
     device = net.norm.state_mean.device  # the windows go where the weights are
     out: dict[str, list[Tensor]] = {}
     for start in range(0, len(data), batch_size):
@@ -116,19 +121,23 @@ def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], h
 
 @torch.no_grad()
 def rollout_episodes(net: NextStatePredictor, episodes: Sequence[Episode],
-                     history: int) -> list[np.ndarray]:
+                     history: int, inputs: InputModes | None = None,
+                     seed: int = 0) -> list[np.ndarray]:
     """Recursive rollout of each episode to its end, equal lengths batched together.
 
-    Returns one (T, 12) array per episode: the warm start (first H samples) is the record,
-    the rest predicted.
+    The warm start and the wind record are the `inputs` (`ustar.data.inputs`: in observed
+    mode the first H observed, held samples, then the model's own predictions; the input
+    wind throughout). Returns one (T, 12) array per episode: the warm start (first H
+    samples) is the clean record, the rest predicted.
     """
     results: list[np.ndarray | None] = [None] * len(episodes)
     lengths = sorted({e.length for e in episodes})
     for length in lengths:
         idx = [i for i, e in enumerate(episodes) if e.length == length]
-        states = torch.from_numpy(np.stack([episodes[i].states for i in idx])).float()
+        given = [episode_inputs(episodes[i], inputs or InputModes(), seed) for i in idx]
+        states = torch.from_numpy(np.stack([s for s, _ in given])).float()
         controls = torch.from_numpy(np.stack([episodes[i].controls for i in idx])).float()
-        wind = torch.from_numpy(np.stack([episodes[i].wind for i in idx])).float()
+        wind = torch.from_numpy(np.stack([w for _, w in given])).float()
         steps = length - history
         out = rollout(net, states[:, :history], controls, wind, steps)["mean"].double().numpy()
         for j, i in enumerate(idx):
@@ -147,21 +156,24 @@ def _group_rmse(err: np.ndarray, prefix: str) -> dict[str, float]:
 
 def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
                     history: int, settings: dict[str, Any],
-                    calibration: OneStepCalibration | None = None) -> SubsetResult:
+                    calibration: OneStepCalibration | None = None,
+                    inputs: InputModes | None = None, seed: int = 0) -> SubsetResult:
     """All metrics of one subset; see the module docstring. Keys start with ``<name>/``.
 
     `calibration` (fitted on val, `ustar.eval.calibration`) adds the calibrated one-step
-    uncertainty keys (``..._cal``)."""
+    uncertainty keys (``..._cal``). `inputs`: what the one-step windows and the rollouts'
+    warm starts and wind hold (None: clean states, true wind); `seed` the dataset's."""
     net.eval()
     norm = net.norm.statistics()
     state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
     p = f"{name}/"
-    pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]))
+    pred = one_step_predictions(net, episodes, history, int(settings["batch_size"]),
+                                inputs, seed)
     m, coverage, reliability = one_step_metrics(pred, state_mean, state_std,
                                                 settings["uncertainty"], p, calibration)
     split = _split_by_episode(pred, episodes, history)
     m.update(derivative_metrics(split["mean"], split["target"], net.dt, p))
-    rolls = rollout_episodes(net, episodes, history)
+    rolls = rollout_episodes(net, episodes, history, inputs, seed)
     results, rolled = [], []
     segment_rows: list[dict[str, Any]] = []
     for i, (ep, roll) in enumerate(zip(episodes, rolls)):
@@ -487,10 +499,12 @@ def median_ms(fn: Callable[[], Any], repeats: int = 20, warmup: int = 3) -> floa
 
 @torch.no_grad()
 def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
-         settings: dict[str, Any]) -> dict[str, Any]:
-    """Parameter count, one-step latency per batch size, rollout time per step (median)."""
+         settings: dict[str, Any], inputs: InputModes | None = None,
+         seed: int = 0) -> dict[str, Any]:
+    """Parameter count, one-step latency per batch size, rollout time per step (median),
+    on windows holding `inputs` (None: clean states, true wind)."""
     net.eval()
-    data = WindowDataset(episodes, history, 1)
+    data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed)
     reps, warm = int(settings["repeats"]), int(settings["warmup"])
     out: dict[str, Any] = {"cost/params": float(sum(p.numel() for p in net.parameters()))}
 

@@ -167,7 +167,9 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
     def one(key: str, count: bool = False) -> str:
         return count_cell(value(key)) if count else format_column([value(key)], digits)[0]
 
-    label = {s: s + (" (stored-noise diagnostic control)" if s in diagnostic else "")
+    robustness = metrics.get("inputs/states") == "observed"  # ood_noise read with its noise
+    label = {s: s + ("" if s not in diagnostic else " (robustness: observed inputs)"
+                     if robustness else " (stored-noise diagnostic control)")
              for s in subsets}
 
     def subset_table(title: str, columns: Sequence[tuple[str, str, bool]],
@@ -190,6 +192,12 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
         if not metrics.get("data/own_dataset", True):
             dataset[0] += (f"; **not the run's own dataset** (trained on `{cfg.data.root}`): "
                            "these are not the run's test results")
+    if "inputs/states" in metrics:
+        dataset += [f"Inputs: states={metrics['inputs/states']}, wind={metrics['inputs/wind']}"
+                    f" (trained {metrics.get('inputs/trained')}; data "
+                    f"{metrics.get('inputs/data')})"
+                    + ("; **cross-mode result**: the model reads other inputs than it was "
+                       "trained on" if metrics.get("inputs/cross_mode") else ""), ""]
     lines = [f"# Evaluation of {cfg.name} (seed {cfg.seed})", "", f"Run: `{run_dir}`", "",
              *dataset,
              f"Units in brackets: [norm.] = divided by the training state std (SPEC §4), "

@@ -22,12 +22,14 @@ from typing import Any
 
 from ustar.channels import STATE_NAMES
 from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset
+from ustar.data.inputs import evaluation_inputs, require_observed
 from ustar.eval.calibration import check_settings, ensure_one_step
 from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
 from ustar.provenance import code_provenance
 from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run
+from ustar.utils.build import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -48,23 +50,28 @@ def _same_path(a: str | Path, b: str | Path) -> bool:
 
 
 def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
-                   subsets: Sequence[str] | None = None) -> Path:
+                   subsets: Sequence[str] | None = None,
+                   inputs: dict[str, Any] | None = None) -> Path:
     """Where an evaluation of `run_dir` writes.
 
     ``RUN_DIR/eval/`` on the run's own dataset; ``RUN_DIR/eval_<dataset folder name>/``
-    on any other (`data_root` not the run's ``data.root``); with `subsets` (a partial
-    evaluation) the subfolder ``subset=<names joined by +>/`` of either.
+    on any other (`data_root` not the run's ``data.root``); in input modes other than the
+    run's (`inputs`: ``evaluation.inputs``) the subfolder ``inputs=<states>+<wind>/``; with
+    `subsets` (a partial evaluation) the subfolder ``subset=<names joined by +>/``.
     """
+    import yaml
+
     run_dir = Path(run_dir)
     base = run_dir / EVAL_DIR
-    if data_root is not None:
-        import yaml
-
-        config = run_dir / CONFIG_FILE  # a folder without one is refused by load_run
-        own = (yaml.safe_load(config.read_text()) or {}).get("data", {}) \
-            if config.is_file() else {}
-        if not _same_path(data_root, own.get("root", "")):
-            base = run_dir / f"{EVAL_DIR}_{Path(data_root).expanduser().resolve().name}"
+    config = run_dir / CONFIG_FILE  # a folder without one is refused by load_run
+    own = (yaml.safe_load(config.read_text()) or {}).get("data", {}) \
+        if config.is_file() else {}
+    if data_root is not None and not _same_path(data_root, own.get("root", "")):
+        base = run_dir / f"{EVAL_DIR}_{Path(data_root).expanduser().resolve().name}"
+    if inputs is not None:
+        ev = evaluation_inputs(own.get("inputs"), inputs)
+        if (ev.modes.states, ev.modes.wind) != (ev.trained.states, ev.trained.wind):
+            base = base / f"inputs={ev.modes.states}+{ev.modes.wind}"
     return base / ("subset=" + "+".join(subsets)) if subsets else base
 
 
@@ -89,13 +96,29 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         wanted = ["test"]  # own flights (ustar.data.own): the OOD subsets are JSBSim's
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
     history = int(cfg.data.history)
-    out = Path(out_dir) if out_dir is not None else evaluation_dir(run_dir, data_root)
+    # the input modes (ustar.data.inputs): the run's own unless evaluation.inputs says
+    # otherwise; the result is labelled with both, never a silent mismatch
+    ev = evaluation_inputs(to_plain(cfg.data.get("inputs")), settings.get("inputs"),
+                           dataset.manifest.get("kind"))
+    if ev.applied.states == "observed":
+        for s in wanted:
+            require_observed(dataset.episodes(s), f"{root}/{s}")
+    seed = int(dataset.manifest.get("seed") or 0)
+    if not ev.applied.default:  # multi-start and sampled rollouts read clean inputs only
+        sampled = False
+        settings = {**settings, "multi_start": {**settings.get("multi_start", {}),
+                                                "enabled": False}}
+    out = Path(out_dir) if out_dir is not None else evaluation_dir(
+        run_dir, data_root, inputs=settings.get("inputs"))
     (out / "figures").mkdir(parents=True, exist_ok=True)
     own = _same_path(root, cfg.data.root)
     metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
                                "run/checkpoint": str(ckpt), "data/root": str(root),
                                "data/seed": dataset.manifest.get("seed"),
-                               "data/own_dataset": own, **code_provenance()}
+                               "data/own_dataset": own, **ev.metrics(), **code_provenance()}
+    for s in settings["diagnostic_subsets"]:  # ood_noise: a control, or a robustness test
+        metrics[f"inputs/role/{s}"] = "robustness" if ev.modes.states == "observed" else (
+            "control")
     cal = ensure_one_step(run_dir, cfg, net, ckpt, settings)
     one_step = None if cal is None else cal.one_step
     if cal is not None and one_step is not None:
@@ -110,7 +133,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     for s in wanted:
         log.info("evaluating %s on %s", cfg.name, s)
         results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
-                                     calibration=one_step)
+                                     calibration=one_step, inputs=ev.applied, seed=seed)
         metrics.update(results[s].metrics)
     rollouts = evaluate_run_rollouts(run_dir, cfg, net, ckpt,
                                      {s: dataset.episodes(s) for s in wanted},
@@ -121,7 +144,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     if lam is not None:
         metrics["gate/lambda"] = float(lam.detach())
         metrics["gate/lambda_init"] = float(module.hparams["net"].get("lambda_init", 1.0))
-    metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"]))
+    metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"],
+                        ev.applied, seed))
     metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                for k, v in metrics.items()}
     atomic_write_json(out / "metrics.json", metrics)

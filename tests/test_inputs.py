@@ -1,0 +1,215 @@
+"""Realistic inputs (#14): observed states, estimated and withheld wind, their evaluation."""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tests.conftest import compose_train
+from ustar.cli.train import run
+from ustar.data.datamodule import FlightDataModule
+from ustar.data.episodes import DatasetError, Episode, load_dataset
+from ustar.data.inputs import (
+    OBSERVED_COLUMNS,
+    InputModes,
+    WindEstimate,
+    episode_inputs,
+    estimated_wind,
+    evaluation_inputs,
+    input_modes,
+    network_channels,
+    observed_states,
+)
+from ustar.data.normalization import fit_statistics
+from ustar.data.windows import WindowDataset
+from ustar.errors import ConfigError
+from ustar.eval.evaluate import evaluate_subset
+from ustar.eval.run import evaluate_run, evaluation_dir
+from ustar.types import STATE_DIM, STATE_NAMES
+from ustar.utils.build import build, to_plain
+
+H = 50
+OBSERVED = InputModes("observed", "true")
+
+
+@pytest.fixture(scope="module")
+def episodes(tiny_root: Path) -> dict[str, list[Episode]]:
+    return load_dataset(tiny_root).by_subset
+
+
+@pytest.fixture(scope="module")
+def settings() -> dict:
+    return to_plain(compose_train("paths.output_dir=/unused").evaluation)
+
+
+def with_obs(ep: Episode, offset: np.ndarray | float = 0.0, noise: float = 0.0,
+             dropped: tuple[int, ...] = ()) -> Episode:
+    """A copy of `ep` whose obs_* columns are state + offset (+ seeded noise), with
+    obs_available 0 at `dropped`."""
+    out = copy.deepcopy(ep)
+    obs = ep.states + offset + noise * np.random.default_rng(ep.id).standard_normal(
+        ep.states.shape) * ep.states.std(0)
+    out.extra.update({f"obs_{s}": obs[:, i] for i, s in enumerate(STATE_NAMES)})
+    available = np.ones(ep.length)
+    available[list(dropped)] = 0.0
+    out.extra["obs_available"] = available
+    return out
+
+
+def test_observed_mode_reads_obs_columns_in_inputs_not_targets(episodes) -> None:
+    ep = with_obs(episodes["test"][0], offset=np.arange(1.0, STATE_DIM + 1))
+    clean = WindowDataset([ep], H, 4)
+    seen = WindowDataset([ep], H, 4, inputs=OBSERVED)
+    a, b = clean[10], seen[10]
+    torch.testing.assert_close(b.states - a.states,
+                               torch.arange(1.0, STATE_DIM + 1).expand_as(a.states))
+    assert torch.equal(a.future, b.future)  # targets: the clean states
+    assert torch.equal(a.controls, b.controls) and torch.equal(a.wind, b.wind)
+    assert torch.equal(a.future[0, 0], torch.from_numpy(ep.states[10 + H]).float())
+
+
+def test_hold_last_value_at_dropouts_and_the_held_flag(episodes) -> None:
+    ep = with_obs(episodes["test"][0], noise=0.01, dropped=(0, 5, 6, 7, 30))
+    obs = np.stack([ep.extra[f"obs_{s}"] for s in STATE_NAMES], axis=1)
+    held = observed_states(ep)
+    np.testing.assert_array_equal(held[[5, 6, 7]], np.repeat(obs[4:5], 3, 0))
+    np.testing.assert_array_equal(held[30], obs[29])
+    np.testing.assert_array_equal(held[0], obs[0])  # nothing earlier: the stored value
+    keep = [k for k in range(ep.length) if k not in (5, 6, 7, 30)]
+    np.testing.assert_array_equal(held[keep], obs[keep])
+    states = torch.from_numpy(held[None, :H]).float()
+    z = network_channels(torch.zeros(1, H, 19), states, {"states": "observed", "wind": "true"})
+    assert z.shape == (1, H, 20)
+    flag = z[0, :, -1]
+    assert flag[[5, 6, 7, 30]].tolist() == [1.0] * 4
+    assert float(flag.sum()) == 4.0  # exactly the held samples (the first has no predecessor)
+
+
+def test_wind_estimate_lag_and_noise_statistics_match_parameters(episodes) -> None:
+    ep = copy.deepcopy(episodes["test"][0])
+    dt = float(ep.t[1] - ep.t[0])
+    step = ep.length // 4
+    ep.wind = np.zeros((ep.length, 3))
+    ep.wind[step:] = [4.0, -2.0, 1.0]  # a step in the true wind
+    tau = 0.5
+    lag = estimated_wind(ep, WindEstimate(tau, 0.0, 0.0, True), seed=3)
+    t = np.arange(ep.length - step) * dt
+    np.testing.assert_allclose(lag[step:, 0], 4.0 * (1.0 - np.exp(-(t + dt) / tau)),
+                               rtol=0, atol=4.0 * dt / tau * 0.05 + 1e-9)
+    np.testing.assert_allclose(lag[:step], 0.0)
+    noisy = estimated_wind(ep, WindEstimate(tau, 0.0, 0.3, True), seed=3) - lag
+    assert abs(noisy.std() - 0.3) < 0.03 and abs(noisy.mean()) < 0.03
+    biases = np.stack([estimated_wind(e, WindEstimate(tau, 0.5, 0.0, False), seed=3)[0] -
+                       lag[0] for e in (replace(ep, id=i) for i in range(400))])
+    assert abs(biases[:, :2].std() - 0.5) < 0.06  # one constant bias per episode and axis
+    assert np.all(biases[:, 2] == 0.0)  # vertical=false: no vertical estimate
+
+
+def test_estimated_wind_is_byte_deterministic(episodes) -> None:
+    ep = episodes["test"][0]
+    est = WindEstimate(5.0, 0.5, 0.3, False)
+    a, b = estimated_wind(ep, est, 42), estimated_wind(ep, est, 42)
+    assert a.tobytes() == b.tobytes()
+    assert a.tobytes() != estimated_wind(ep, est, 43).tobytes()  # another dataset seed
+    assert a.tobytes() != estimated_wind(replace(ep, id=ep.id + 1), est, 42).tobytes()
+    modes = InputModes("clean", "estimated", est)
+    x = WindowDataset([ep], H, 1, inputs=modes, seed=42).base
+    assert x.numpy().tobytes() == WindowDataset([ep], H, 1, inputs=modes, seed=42).base.numpy(
+    ).tobytes()
+
+
+def test_withheld_wind_removes_the_channels_and_the_prior_sees_still_air(cfg, episodes
+                                                                         ) -> None:
+    ep = episodes["ood_wind"][0]
+    assert np.abs(ep.wind).max() > 0
+    _, wind = episode_inputs(ep, InputModes("clean", "withheld"), 0)
+    assert not wind.any()
+    batch = WindowDataset([ep], H, 1, inputs=InputModes("clean", "withheld")
+                          ).__getitems__([3, 9])
+    assert not batch.wind.any()
+    module = build(cfg("experiment=E5", "data.inputs.wind=withheld").model)
+    net = module.net
+    assert net.inputs == {"states": "clean", "wind": "withheld"}
+    assert net.encoder.gru.input_size == 16  # 12 states + 4 controls, no wind
+    pred = net(batch.states, batch.controls[:, :H], batch.wind[:, :H])
+    from ustar.physics import rk4_step
+
+    still = rk4_step(net.physics, batch.states[:, -1], batch.controls[:, H - 1],
+                     torch.zeros(2, 3), net.dt)
+    torch.testing.assert_close(pred.extras["physics_raw"],
+                               (still[:, :6] - batch.states[:, -1, :6]) / net.dt)
+
+
+def test_ood_noise_equals_test_under_clean_inputs_and_differs_under_observed(
+        cfg, episodes, settings) -> None:
+    test = episodes["test"][:2]
+    noisy = [with_obs(e, noise=0.05) for e in test]  # the same flights, noisier obs_*
+    net = build(cfg("experiment=E2").model).net
+    net.norm.set(fit_statistics(episodes["train"], H))
+    quick = {**settings, "multi_start": {**settings.get("multi_start", {}), "enabled": False}}
+    a = evaluate_subset(net, "s", test, H, quick).metrics
+    b = evaluate_subset(net, "s", noisy, H, quick).metrics
+    assert a == b  # clean inputs never read obs_*: the control stays identical
+    c = evaluate_subset(net, "s", noisy, H, quick, inputs=OBSERVED).metrics
+    assert c["s/one_step_rmse"] != a["s/one_step_rmse"]
+    assert c["s/rollout_rmse@2s"] != a["s/rollout_rmse@2s"]
+
+
+def test_unknown_mode_is_a_config_error(tiny_root: Path) -> None:
+    with pytest.raises(ConfigError, match=r"data.inputs.states='noisy'.*clean\|observed"):
+        input_modes({"states": "noisy"})
+    with pytest.raises(ConfigError, match=r"data.inputs.wind='gusty'"):
+        FlightDataModule(str(tiny_root), inputs={"wind": "gusty"})
+    with pytest.raises(ConfigError, match="wind_estimate"):
+        input_modes({"wind": "estimated"})
+    with pytest.raises(ConfigError, match=r"evaluation.inputs.states='x'"):
+        evaluation_inputs(None, {"states": "x"})
+
+
+def test_a_dataset_without_obs_columns_is_refused_for_observed_inputs(episodes) -> None:
+    ep = copy.deepcopy(episodes["test"][0])
+    ep.extra = {k: v for k, v in ep.extra.items() if not k.startswith("obs_")}
+    with pytest.raises(DatasetError) as err:
+        WindowDataset([ep], H, 1, inputs=OBSERVED)
+    assert all(c in str(err.value) for c in OBSERVED_COLUMNS)
+    WindowDataset([ep], H, 1)  # clean inputs need no obs_* columns
+
+
+def test_cross_mode_is_labelled_and_written_apart(cfg, tmp_path: Path, settings) -> None:
+    run_dir = tmp_path / "obs"
+    run(cfg("experiment=E2", "data.inputs.states=observed", f"paths.output_dir={run_dir}"))
+    quick = {**settings, "subsets": ["test", "ood_noise"],
+             "figures": {**settings["figures"], "enabled": False}}
+    own = evaluate_run(run_dir, quick)  # default: the run's own (observed) inputs
+    assert own["inputs/states"] == "observed" and not own["inputs/cross_mode"]
+    assert own["inputs/role/ood_noise"] == "robustness"
+    assert (run_dir / "eval" / "metrics.json").is_file()
+    asked = {**quick, "inputs": {"states": "clean", "wind": None}}
+    out = evaluation_dir(run_dir, inputs=asked["inputs"])
+    assert out == run_dir / "eval" / "inputs=clean+true"
+    cross = evaluate_run(run_dir, asked)
+    assert cross["inputs/cross_mode"] and cross["inputs/trained"] == "states=observed,wind=true"
+    assert cross["inputs/role/ood_noise"] == "control"
+    assert json.loads((out / "metrics.json").read_text())["inputs/cross_mode"] is True
+    report = (out / "report.md").read_text()
+    assert "cross-mode result" in report and "stored-noise diagnostic control" in report
+    assert "robustness: observed inputs" in (run_dir / "eval" / "report.md").read_text()
+
+
+def test_logged_dataset_uses_its_own_estimates() -> None:
+    ev = evaluation_inputs({"states": "observed", "wind": "estimated",
+                            "wind_estimate": {"tau_s": 5.0, "bias_sd_mps": 0.5,
+                                              "noise_sd_mps": 0.3, "vertical": False}},
+                           None, kind="px4")
+    assert (ev.modes.states, ev.modes.wind) == ("observed", "estimated")
+    assert ev.applied.wind == "true"  # the log's wind is the estimate: no model on top
+    assert not ev.cross_mode
+    clean = evaluation_inputs(None, None, kind="px4")
+    assert clean.cross_mode  # a clean-trained model on a log: labelled, never silent
+    assert clean.metrics()["inputs/data"] == "logged (states=observed,wind=estimated)"
