@@ -60,7 +60,7 @@ def _conf_dir() -> Path:
     return Path(str(resources.files("ustar.conf")))
 
 
-CONF_DIR = _conf_dir()
+CONF_DIR: Path = _conf_dir()
 APP_KEYS = ("root", "workers", "progress", "hydra")  # generate.yaml keys that are not data
 #: seconds between manifest rewrites during a run (rewriting its ~250 kB after every
 #: episode cost about as much as flying one; an interrupted run loses at most this much)
