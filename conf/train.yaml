@@ -20,7 +20,7 @@ name: default          # set by each experiment; names the run folder
 seed: 42               # seeds data order, initialisation and workers (SPEC §4: 42 142 242 342 442)
 train: true            # E1 (physics only) sets false: evaluated as is
 eval: true             # run the full evaluation (eval.py) at the end
-torch_threads: null    # CPU threads per job (null: torch's default); 1 under parallel local sweeps
+torch_threads: null    # CPU threads per job (null: OMP_NUM_THREADS, else 1 under hydra/launcher=joblib, else physical cores)
 ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpoints/last.ckpt)
 init_from: null        # start from another run's weights (E8: an E7 run folder, checkpoint, or E7 sweep folder)
 init_required: null    # set by experiments that must start from another (E8: E7)

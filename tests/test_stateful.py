@@ -108,3 +108,21 @@ def test_e5s_trains_at_smoke_budget(cfg) -> None:
 def test_stateful_with_an_encoder_that_cannot_be_is_a_config_error(cfg, overrides) -> None:
     with pytest.raises(ConfigError, match="stateful=true needs an encoder that advances"):
         validate(cfg(*overrides))
+
+
+def test_trainer_gpu_without_cuda_names_the_cpu_preset(cfg) -> None:
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA GPU")
+    with pytest.raises(ConfigError, match="needs a CUDA GPU.*use trainer=cpu"):
+        validate(cfg("experiment=E2", "trainer=gpu", "trainer.accelerator=gpu"))
+    assert cfg("experiment=E2", "trainer=cpu").trainer.accelerator == "cpu"
+
+
+def test_thread_count_default(monkeypatch) -> None:
+    from ustar.cli.train import physical_cores, thread_count
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert thread_count(3) == 3
+    assert thread_count(None) == physical_cores() >= 1  # no Hydra launcher: the cores
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert thread_count(None) == 1

@@ -36,6 +36,11 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
         raise ConfigError("give exactly one of run=RUN_DIR (evaluate a trained run), "
                           "aggregate=MULTIRUN_DIR (summarise evaluated runs over seeds) or "
                           "ensemble=SWEEP_DIR (one variant's seed runs as an ensemble)")
+    import torch
+
+    from ustar.cli.train import thread_count
+
+    torch.set_num_threads(thread_count(cfg.get("torch_threads")))
     for target in cfg.allow_targets:  # the user's own classes, trusted by name
         allow_target(str(target))
     if cfg.aggregate is not None:

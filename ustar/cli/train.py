@@ -204,6 +204,11 @@ def validate(cfg: DictConfig) -> Plan:
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)
+    if str(cfg.trainer.get("accelerator")) in ("gpu", "cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"trainer.accelerator={cfg.trainer.accelerator} (trainer=gpu) needs a "
+                          "CUDA GPU, and torch sees none on this machine "
+                          "(torch.cuda.is_available() is False): use trainer=cpu, or install "
+                          "a CUDA build of torch")
     if cfg.trainer.get("max_epochs") is not None:
         raise ConfigError(f"trainer.max_epochs={cfg.trainer.max_epochs}: the stage schedule "
                           "sets the epochs (the sum of schedule.stages.*.epochs, scaled by "
@@ -255,6 +260,44 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
     return build(spec)
 
 
+def physical_cores() -> int:
+    """Physical CPU cores this process may use (hyper-threads counted once; Linux
+    /proc/cpuinfo, else the logical count)."""
+    import os
+
+    logical = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return logical
+    cores = {(block.split("physical id")[1].split("\n")[0], block.split("core id")[1]
+              .split("\n")[0]) for block in text.split("\n\n")
+             if "physical id" in block and "core id" in block}
+    return max(1, min(logical, len(cores) or logical))
+
+
+def thread_count(requested: Any) -> int:
+    """The torch threads of a job: ``torch_threads=N`` if given; else OMP_NUM_THREADS if
+    set; else 1 under a launcher that runs jobs side by side on this machine
+    (``hydra/launcher=joblib``: one thread per job, never oversubscribed); else the
+    physical cores (a SLURM job sees its allocation)."""
+    import os
+
+    if requested:
+        return int(requested)
+    env = os.environ.get("OMP_NUM_THREADS", "")
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        launcher = str(HydraConfig.get().launcher.get("_target_", ""))
+    except ValueError:  # no Hydra app (tests, the Python API)
+        launcher = ""
+    return 1 if "joblib" in launcher.lower() else physical_cores()
+
+
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
     plan = validate(cfg)
@@ -264,8 +307,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
-    if cfg.get("torch_threads"):  # parallel jobs on one machine must not oversubscribe it
-        torch.set_num_threads(int(cfg.torch_threads))
+    torch.set_num_threads(thread_count(cfg.get("torch_threads")))
     L.seed_everything(int(cfg.seed), workers=True)
     datamodule = make_datamodule(cfg, plan.horizon)
     module: DynamicsModule = build(cfg.model)
