@@ -172,7 +172,7 @@ def test_verify_cli_names_the_problem_and_fails(small_root, tmp_path):
     ("subsets.ood_delay.delay_steps=[-1,12]", r"delay_steps\[0\]=-1: out of range; allowed: an integer >= 0"),  # noqa: E501
     ("subsets.ood_delay.delay_steps=[3,4.5]", r"delay_steps\[1\]=4\.5: not an integer; allowed"),
     ("episode_s=0.5", r"episode_s=0\.5: 26 samples are shorter than history=50 \+ 1 target; allowed: episode_s >= 1 s"),  # noqa: E501
-    ("subsets.val.first_id=30", r"subsets\.val\.first_id=30: ids 30\.\.37 overlap subset 'train'"),
+    ("subsets.val.first_id=0", r"subsets\.val\.first_id=0: ids 0\.\.7 overlap subset 'train'"),
     ("perturbation.u_mps.sd=-0.5", r"perturbation\.u_mps\.sd=-0\.5: out of range"),
     ("subsets.ood_noise.count=11", r"subsets\.ood_noise\.count=11: more episodes than stream_from='test'"),  # noqa: E501
     ("actuators.elevator.lag_per_s=-60", r"actuators\.elevator\.lag_per_s=-60: out of range"),

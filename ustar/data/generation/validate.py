@@ -185,8 +185,9 @@ def _validate_subsets(spec: dict[str, Any], inertia_floor: float | None) -> None
         first, count = sub["first_id"], sub["count"]
         for i in subset_ids(spec, name):  # beyond its block a subset's ids overflow
             if i in taken:
-                _fail(f"{key}.first_id", first, f"ids of {name!r} overlap "
-                      f"subset {taken[i]!r} at id {i}", "distinct first_id values")
+                _fail(f"{key}.first_id", first, f"ids {first}..{first + count - 1} overlap "
+                      f"subset {taken[i]!r} at id {i}", "distinct first_id values (a "
+                      "subset's ids beyond the next first_id overflow to (first_id+1)*1000+)")
             taken[i] = name
         for rk, (lo, hi, strict) in SUBSET_RANGES.items():
             _range(f"{key}.{rk}", sub.get(rk), lo, hi, strict)
