@@ -170,6 +170,17 @@ def test_train_refuses_a_dataset_of_another_schema(px4_root: Path, tmp_path: Pat
     assert not (tmp_path / "run" / "checkpoints").exists()
 
 
+def test_missing_or_too_small_folders_are_refused_before_any_work(px4_root: Path,
+                                                                   tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match=r"holds no dataset \(no manifest.json\); make it "
+                       f"first: python -m ustar.data.px4 input=LOGS root={tmp_path / 'none'}$"):
+        own_cfg(tmp_path / "none", tmp_path / "run", "experiment=E2")
+    with pytest.raises(DatasetError, match="5 episode"):
+        own_cfg(px4_root, tmp_path / "run", "experiment=E2", "data.split.train=0.05",
+                "data.split.val=0.55", "data.split.test=0.4")
+    assert not (tmp_path / "run").exists()
+
+
 # -- training end to end ------------------------------------------------------------------
 @pytest.mark.parametrize("experiment", ["E2", "E5"])
 def test_train_on_converted_flights(px4_root: Path, tmp_path: Path, experiment: str) -> None:
@@ -179,6 +190,7 @@ def test_train_on_converted_flights(px4_root: Path, tmp_path: Path, experiment: 
     folder = split_folder(px4_root, dict(cfg.data.split))
     recorded = (out / "config.yaml").read_text()
     assert f"root: {folder}" in recorded and f"source: {px4_root.resolve()}" in recorded
+    assert f"input=LOGS root={px4_root}\n" in recorded  # the hint names the source
     assert np.isfinite(metrics["val/one_step_rmse"]) and np.isfinite(metrics["test/one_step_rmse"])
     # the evaluation at the end ran on the split's test episodes, calibrated on its val ones
     saved = json.loads((out / "eval" / "metrics.json").read_text())

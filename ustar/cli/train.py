@@ -32,7 +32,7 @@ from ustar.data.episodes import (
     resolve_generator,
 )
 from ustar.data.generate import CONF_DIR
-from ustar.data.own import split_folder
+from ustar.data.own import check_source, split_folder
 from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -171,8 +171,13 @@ def check_dataset_config(cfg: DictConfig) -> None:
     if "split" in cfg.data:
         if cfg.data.get("split") is not None and cfg.data.get("source") is None:
             split = to_plain(cfg.data.split)
+            if "make" in cfg.data:  # its hint names the source folder, not the split's
+                cfg.data.make = cfg.data.get("make")
             cfg.data.source = str(Path(str(cfg.data.root)).expanduser().resolve())
             cfg.data.root = str(split_folder(cfg.data.source, split, cfg.data.get("split_root")))
+        source = cfg.data.source if cfg.data.get("source") is not None else cfg.data.root
+        check_source(source, list(cfg.data.subsets), to_plain(cfg.data.get("split")),
+                     cfg.data.get("make"))
         return
     generator = to_plain(cfg.data.generator)
     try:

@@ -224,9 +224,22 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
                  "params": {**(e.get("params") or {}), "source_subset": e["subset"]}}
                 for e in sorted(entries, key=lambda e: e["id"])]
     return {"format": FORMAT, "kind": "split", "subsets": list(ROLES),
-            "source": {"root": os.path.relpath(source, folder), "subsets": list(subsets)},
+            "source": {"root": os.path.relpath(source, folder), "subsets": list(subsets),
+                       "kind": manifest.get("kind")},
             "split": dict(split), "episodes": episodes, "config": None,
             "regenerate": f"repair the folder it splits ({source}), then train again"}
+
+
+def check_source(source: str | os.PathLike[str], subsets: Sequence[str],
+                 split: dict[str, Any] | None, make: str | None = None) -> None:
+    """Refuse, before any work, a missing source folder (naming how it is made), subsets it
+    lacks, or too few episodes for `split` (None: the folder's own train/val/test)."""
+    source = Path(source)
+    if not (source / MANIFEST).is_file():
+        how = f"; make it first: {make}" if make else ""
+        raise DatasetError(f"data.root={source} holds no dataset (no {MANIFEST}){how}")
+    if split is not None:
+        split_manifest(source, subsets, split, source)
 
 
 def write_split(source: str | os.PathLike[str], subsets: Sequence[str],
@@ -288,12 +301,11 @@ class SplitDataModule(FlightDataModule):
 
     def prepare_data(self) -> None:
         """Check that the source exists and write (or find) the split's manifest."""
-        origin = self.source if self.source is not None else self.root
-        if not (origin / MANIFEST).is_file():
-            how = f"; make it first: {self.make}" if self.make else ""
-            raise DatasetError(f"data.root={origin} holds no dataset (no {MANIFEST}){how}")
-        if self.source is not None and self.split_config is not None:
-            write_split(self.source, self.source_subsets, self.split_config, self.root)
+        if self.source is None or self.split_config is None:  # the folder's own subsets
+            check_source(self.root, self.source_subsets, None, self.make)
+            return
+        check_source(self.source, self.source_subsets, None, self.make)
+        write_split(self.source, self.source_subsets, self.split_config, self.root)
 
     def setup(self, stage: str | None = None) -> None:
         """`FlightDataModule.setup`, after checking every episode's time step."""
