@@ -25,3 +25,6 @@ num_workers: 0     # 0 is safest on 2 cores and under joblib sweeps (Hydra #964)
 train_stride: ${budget.train_stride}
 eval_stride: ${budget.eval_stride}
 verify: true       # compare every file's SHA-256 with the manifest on load
+inputs:            # what the network reads (ustar/data/inputs.py, docs/data.md "Input modes")
+  states: clean    # clean | observed (a PX4 conversion's obs_* columns are its estimates)
+  wind: true       # true (the log's wind estimate) | withheld (no wind channels)
