@@ -200,6 +200,22 @@ def test_cross_mode_is_labelled_and_written_apart(cfg, tmp_path: Path, settings)
     report = (out / "report.md").read_text()
     assert "cross-mode result" in report and "stored-noise diagnostic control" in report
     assert "robustness: observed inputs" in (run_dir / "eval" / "report.md").read_text()
+    # the Python API of an observed run reads the obs_* columns (and says so when missing)
+    from ustar.api import InputError, load_run
+
+    model = load_run(run_dir)
+    ep = load_dataset(cfg().data.root, ["test"]).episodes("test")[0]
+    frame = {**{c: ep.column(c) for c in (*STATE_NAMES, "elevator", "aileron", "rudder",
+                                          "throttle", "wind_n", "wind_e", "wind_d")}}
+    with pytest.raises(InputError, match="obs_available"):
+        model.predict(frame)
+    noisy = with_obs(ep, offset=0.5)
+    frame.update({c: noisy.extra[c] for c in OBSERVED_COLUMNS})
+    got = model.predict(frame)["u_mean"].to_numpy()[H:]
+    clean = {**frame, **{f"obs_{s}": ep.column(s) for s in STATE_NAMES}}
+    assert not np.allclose(got, model.predict(clean)["u_mean"].to_numpy()[H:])
+    sim = model.simulate(frame, start=H, steps=5)
+    assert sim.shape == (5, STATE_DIM)
 
 
 def test_logged_dataset_uses_its_own_estimates() -> None:

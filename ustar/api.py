@@ -34,6 +34,7 @@ from torch import Tensor
 from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 from ustar.data.episodes import Episode
 from ustar.data.episodes import load_dataset as _load_dataset
+from ustar.data.inputs import OBSERVED_COLUMNS, InputModes, episode_inputs, input_modes
 from ustar.errors import UserError
 from ustar.eval.calibration import Calibration, RunIdentity, load_calibration
 from ustar.eval.evaluate import one_step_predictions
@@ -58,8 +59,9 @@ class Step(NamedTuple):
     std: Tensor | None
 
 
-def _columns(episode: EpisodeLike) -> dict[str, np.ndarray]:
-    """The model's input columns of an episode as float64 arrays of one length."""
+def _columns(episode: EpisodeLike, extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
+    """The model's input columns (and the `extra` ones) of an episode as float64 arrays of
+    one length."""
     if isinstance(episode, pd.DataFrame):
         present = set(map(str, episode.columns))
         get = lambda c: episode[c].to_numpy()  # noqa: E731
@@ -69,12 +71,13 @@ def _columns(episode: EpisodeLike) -> dict[str, np.ndarray]:
     else:
         raise InputError(f"an episode must be a pandas DataFrame or a dict of numpy arrays, "
                          f"got {type(episode).__name__}")
-    missing = [c for c in INPUT_COLUMNS if c not in present]
+    wanted = (*INPUT_COLUMNS, *extra)
+    missing = [c for c in wanted if c not in present]
     if missing:
-        raise InputError(f"the episode has no column(s) {missing}; it needs {list(INPUT_COLUMNS)} "
+        raise InputError(f"the episode has no column(s) {missing}; it needs {list(wanted)} "
                          "(SPEC §1.1 names, SI units)")
     cols: dict[str, np.ndarray] = {}
-    for c in INPUT_COLUMNS:
+    for c in wanted:
         try:
             arr = np.asarray(get(c), dtype=np.float64)
         except (TypeError, ValueError) as err:
@@ -131,6 +134,14 @@ class Model:
         self.seed = int(config.seed)
         self.history = int(config.data.history)
         self.dt = float(net.dt)
+        # the run's input modes (ustar.data.inputs): observed runs read the episode's obs_*
+        # columns (held at obs_available = 0); the given wind is the aircraft's own (an
+        # estimate for an estimated-wind run: no estimate model on top); withheld: zero wind
+        trained = input_modes(config.data.get("inputs"), "the run's data.inputs",
+                              require_estimate=False)
+        self.inputs = InputModes(trained.states,
+                                 "true" if trained.wind == "estimated" else trained.wind)
+        self._extra = OBSERVED_COLUMNS if trained.states == "observed" else ()
 
     def __repr__(self) -> str:
         return (f"Model({self.name}, seed={self.seed}, H={self.history}, dt={self.dt} s, "
@@ -169,7 +180,8 @@ class Model:
         return Episode(id=-1, subset="api", t=np.arange(n) * self.dt,
                        states=np.stack([cols[c] for c in STATE_NAMES], axis=1),
                        controls=np.stack([cols[c] for c in CONTROL_NAMES], axis=1),
-                       wind=np.stack([cols[c] for c in WIND_NAMES], axis=1))
+                       wind=np.stack([cols[c] for c in WIND_NAMES], axis=1),
+                       extra={c: cols[c] for c in self._extra})
 
     def _frame(self, mean: np.ndarray, std: np.ndarray | None, index: pd.Index) -> pd.DataFrame:
         data = {f"{s}_mean": mean[:, i] for i, s in enumerate(STATE_NAMES)}
@@ -186,14 +198,15 @@ class Model:
         std is calibrated where the run has a one-step calibration, unless `calibrated` is
         False (the head's raw std).
         """
-        cols = _columns(episode)
+        cols = _columns(episode, self._extra)
         n = len(cols[STATE_NAMES[0]])
         index = _index(episode, n)
         if n < self.history + 1:
             raise InputError(f"the episode has {n} rows; a one-step prediction needs at least "
                              f"H + 1 = {self.history + 1}")
         _require_finite(cols, INPUT_COLUMNS, slice(0, n - 1), index)
-        out = one_step_predictions(self.net, [self._episode(cols)], self.history, batch_size)
+        out = one_step_predictions(self.net, [self._episode(cols)], self.history, batch_size,
+                                   self.inputs)
         mean = np.full((n, len(STATE_NAMES)), np.nan)
         mean[self.history:] = out["mean"]
         std = None
@@ -213,7 +226,7 @@ class Model:
         predicted states ``<state>_mean``. The states after `start` are not read (they may be
         NaN); the controls and wind of rows start-H+1 .. start+steps-1 are.
         """
-        cols = _columns(episode)
+        cols = _columns(episode, self._extra)
         n = len(cols[STATE_NAMES[0]])
         index = _index(episode, n)
         first = start - self.history + 1
@@ -227,13 +240,14 @@ class Model:
         _require_finite(cols, STATE_NAMES, slice(first, start + 1), index)
         _require_finite(cols, (*CONTROL_NAMES, *WIND_NAMES), slice(first, start + steps), index)
         ep = self._episode(cols)
+        states, wind = episode_inputs(ep, self.inputs, 0)
 
         def tensor(a: np.ndarray) -> Tensor:
             return torch.from_numpy(a[None]).float().to(self.device)
 
         drive = slice(first, start + steps)  # controls and wind from the first history sample
-        out = rollout(self.net, tensor(ep.states[first:start + 1]), tensor(ep.controls[drive]),
-                      tensor(ep.wind[drive]), steps)
+        out = rollout(self.net, tensor(states[first:start + 1]), tensor(ep.controls[drive]),
+                      tensor(wind[drive]), steps)
         return self._frame(out["mean"][0].double().cpu().numpy(), None,
                            index[start + 1:start + steps + 1])
 
