@@ -161,7 +161,11 @@ def test_ood_noise_equals_test_under_clean_inputs_and_differs_under_observed(
     assert c["s/rollout_rmse@2s"] != a["s/rollout_rmse@2s"]
 
 
-def test_unknown_mode_is_a_config_error(tiny_root: Path) -> None:
+def test_unknown_mode_is_a_config_error(tiny_root: Path, cfg) -> None:
+    from ustar.cli.train import validate
+
+    with pytest.raises(ConfigError, match=r"data.inputs.wind='gusty'"):
+        validate(cfg("data.inputs.wind=gusty"))  # train.py refuses it before any work
     with pytest.raises(ConfigError, match=r"data.inputs.states='noisy'.*clean\|observed"):
         input_modes({"states": "noisy"})
     with pytest.raises(ConfigError, match=r"data.inputs.wind='gusty'"):

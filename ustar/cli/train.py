@@ -201,6 +201,9 @@ def validate(cfg: DictConfig) -> Plan:
                           "a validation score; choose a val/ key of metrics.json "
                           "(val/one_step_rmse)")
     check_dataset_config(cfg)
+    from ustar.data.inputs import input_modes  # an unknown data.inputs mode, before any work
+
+    input_modes(to_plain(cfg.data.get("inputs")))
     encoder = cfg.model.net.get("encoder")
     if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
         raise ConfigError(f"model.net.encoder._target_={encoder.get('_target_')!r} is not a "
