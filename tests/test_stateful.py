@@ -113,7 +113,7 @@ def test_stateful_with_an_encoder_that_cannot_be_is_a_config_error(cfg, override
 def test_trainer_gpu_without_cuda_names_the_cpu_preset(cfg) -> None:
     if torch.cuda.is_available():
         pytest.skip("this machine has a CUDA GPU")
-    with pytest.raises(ConfigError, match="needs a CUDA GPU.*use trainer=cpu"):
+    with pytest.raises(ConfigError, match=r"needs a CUDA GPU.*use trainer=cpu"):
         validate(cfg("experiment=E2", "trainer=gpu", "trainer.accelerator=gpu"))
     assert cfg("experiment=E2", "trainer=cpu").trainer.accelerator == "cpu"
 
