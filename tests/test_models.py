@@ -40,12 +40,12 @@ def test_variant_forward(cfg, jsbsim_batch, experiment: str) -> None:
         pred = module.predict_window(batch)
     assert pred.mean.shape == (batch.size, STATE_DIM)
     assert torch.isfinite(pred.mean).all()
-    if experiment == "E5":
+    if experiment in ("E5", "E5s"):  # the variants with a Gaussian head
         assert pred.std is not None and pred.std.shape == pred.mean.shape
         assert bool((pred.std > 0).all())
     else:
         assert pred.std is None
-    if experiment in ("E4", "E5"):
+    if experiment in ("E4", "E5", "E5s"):  # the gated variants
         gate = pred.extras["gate"]
         assert gate.shape == (batch.size, 6)
         assert bool(((gate > 0) & (gate < 1)).all())
