@@ -23,6 +23,7 @@ from pathlib import Path
 
 import onnxruntime as ort
 import torch
+from bench_timing import interleaved_s  # benchmarks/ is the script's folder: on the path
 from hydra import compose, initialize_config_dir
 
 from ustar.cli.train import run
@@ -35,21 +36,7 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 def interleaved_ms(fns: dict[str, Callable[[], object]], rounds: int,
                    budget_s: float = 0.2) -> dict[str, float]:
     """Fastest-round mean time per call [ms] of each function, rounds interleaved."""
-    calls = {}
-    for name, fn in fns.items():  # warm up (TorchScript profiles its first calls), size rounds
-        for _ in range(5):
-            fn()
-        t0 = time.perf_counter()
-        fn()
-        calls[name] = max(3, min(1000, int(budget_s / max(time.perf_counter() - t0, 1e-6))))
-    best = dict.fromkeys(fns, float("inf"))
-    for _ in range(rounds):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            for _ in range(calls[name]):
-                fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / calls[name] * 1e3)
-    return best
+    return {k: v * 1e3 for k, v in interleaved_s(fns, rounds, budget_s).items()}
 
 
 def main() -> None:

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,6 +23,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from bench_timing import interleaved_s  # noqa: E402  (benchmarks/, the script's folder)
 
 from tests.test_physics import (  # noqa: E402  (the repo root must be on the path first)
     DT,
@@ -39,22 +40,8 @@ from ustar.physics import C172Prior, kinematic_step, rk4_step  # noqa: E402
 def per_call_us(fns: dict[str, Callable[[], object]], rounds: int,
                 budget_s: float = 0.05) -> dict[str, float]:
     """Fastest-round mean time per call [us] of each function, rounds interleaved."""
-    calls = {}
-    for name, fn in fns.items():  # warm up and size each round to about `budget_s`
-        t0 = time.perf_counter()
-        fn()
-        one = time.perf_counter() - t0
-        for _ in range(3):
-            fn()
-        calls[name] = max(3, min(2000, int(budget_s / max(one, 1e-6))))
-    best = dict.fromkeys(fns, float("inf"))
-    for _ in range(rounds):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            for _ in range(calls[name]):
-                fn()
-            best[name] = min(best[name], (time.perf_counter() - t0) / calls[name] * 1e6)
-    return best
+    return {k: v * 1e6 for k, v in interleaved_s(fns, rounds, budget_s, warmup=3,
+                                                max_calls=2000).items()}
 
 
 def cases(batch: int) -> dict[str, tuple[Callable[[], object], Callable[[], object]]]:
