@@ -159,3 +159,57 @@ def test_predict_applies_the_runs_calibration(trained: Path, episode: pd.DataFra
     for s, v in scales.items():
         np.testing.assert_allclose(cal[f"{s}_std"].iloc[60:], v * unc[f"{s}_std"].iloc[60:])
     pd.testing.assert_frame_equal(cal.filter(like="_mean"), unc.filter(like="_mean"))
+
+
+def test_simulate_samples_trajectories(model: Model, episode: pd.DataFrame) -> None:
+    a = model.simulate(episode, start=60, steps=20, samples=8, seed=3)
+    b = model.simulate(episode, start=60, steps=20, samples=8, seed=3)
+    pd.testing.assert_frame_equal(a, b)  # same seed, same draws
+    assert {"u_mean", "u_std", "u_q05", "u_q50", "u_q95", "pos_d_q25"} <= set(a.columns)
+    assert (a["w_std"] > 0).all()
+    np.testing.assert_allclose(a["u_q50"], a["u_mean"])  # Gaussian quantiles about the mean
+    assert (a["u_q05"] < a["u_mean"]).all() and (a["u_mean"] < a["u_q95"]).all()
+    # the particles' mean stays near the deterministic rollout over a short horizon
+    det = model.simulate(episode, start=60, steps=20)
+    assert float((a["u_mean"] - det["u_mean"]).abs().max()) < 1.0
+    # without a rollout calibration the spread is the particles' own
+    assert model.calibration is None
+    pd.testing.assert_frame_equal(a, model.simulate(episode, start=60, steps=20, samples=8,
+                                                    seed=3, calibrated=False))
+
+
+def test_sampling_needs_a_variance_head(tiny_root: Path, episode: pd.DataFrame,
+                                        tmp_path: Path) -> None:
+    out = tmp_path / "e1"
+    run(_composer(tiny_root, tmp_path)("experiment=E1", f"paths.output_dir={out}"))
+    e1 = ustar.load_run(out)
+    assert not e1.probabilistic
+    with pytest.raises(InputError, match="ensemble"):
+        e1.simulate(episode, start=60, steps=5, samples=4)
+    assert list(e1.simulate(episode, start=60, steps=5).columns) == [
+        f"{s}_mean" for s in STATE_NAMES]
+
+
+def test_simulate_scales_the_spread_by_the_rollout_calibration(
+        trained: Path, episode: pd.DataFrame, tmp_path: Path) -> None:
+    import shutil
+
+    from ustar.eval.calibration import Calibration, FittedOn, RunIdentity, save_calibration
+    from ustar.eval.rollout_uncertainty import METHOD, ROLLOUT_CALIBRATION_VERSION
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained, run_dir)
+    raw = ustar.load_run(run_dir)
+    horizons = [0.1, 0.4]  # scale 2 at 0.1 s, 4 at 0.4 s, linear between, constant outside
+    rollout_fit = {"version": ROLLOUT_CALIBRATION_VERSION, "method": METHOD, "coverage": 0.95,
+                   "states": list(STATE_NAMES), "horizons_s": horizons,
+                   "scale": [[2.0] * len(STATE_NAMES), [4.0] * len(STATE_NAMES)]}
+    save_calibration(run_dir, Calibration(RunIdentity.of(raw.config, raw.checkpoint),
+                                          FittedOn("val", [40], "x"), rollout=rollout_fit))
+    model = ustar.load_run(run_dir)
+    kw = {"start": 60, "steps": 25, "samples": 8, "seed": 1}
+    cal, unc = model.simulate(episode, **kw), model.simulate(episode, calibrated=False, **kw)
+    t = np.arange(1, 26) * model.dt
+    expected = np.interp(t, horizons, [2.0, 4.0])
+    np.testing.assert_allclose(cal["w_std"] / unc["w_std"], expected, rtol=1e-9)
+    pd.testing.assert_frame_equal(cal.filter(like="_mean"), unc.filter(like="_mean"))

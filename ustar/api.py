@@ -22,8 +22,10 @@ See docs/api.md.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from statistics import NormalDist
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -39,7 +41,7 @@ from ustar.errors import UserError
 from ustar.eval.calibration import Calibration, RunIdentity, load_calibration
 from ustar.eval.evaluate import one_step_predictions
 from ustar.models.predictor import NextStatePredictor
-from ustar.models.rollout import rollout
+from ustar.models.rollout import rollout, sample_rollout
 from ustar.runs import load_run as _load_run
 
 EpisodeLike = pd.DataFrame | Mapping[str, Any]
@@ -218,13 +220,23 @@ class Model:
         return self._frame(mean, std, index)
 
     @torch.no_grad()
-    def simulate(self, episode: EpisodeLike, start: int, steps: int) -> pd.DataFrame:
+    def simulate(self, episode: EpisodeLike, start: int, steps: int, samples: int = 0,
+                 quantiles: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95), seed: int = 0,
+                 calibrated: bool = True) -> pd.DataFrame:
         """Recursive rollout from the true history ending at row `start`, driven by the
         episode's controls and wind (SPEC §4: only the states are fed back).
 
-        Returns `steps` rows, on the episode's index rows start+1 .. start+steps: the
-        predicted states ``<state>_mean``. The states after `start` are not read (they may be
-        NaN); the controls and wind of rows start-H+1 .. start+steps-1 are.
+        Returns `steps` rows, on the episode's index rows start+1 .. start+steps. The states
+        after `start` are not read (they may be NaN); the controls and wind of rows
+        start-H+1 .. start+steps-1 are.
+
+        With ``samples=0``: the deterministic rollout, ``<state>_mean``. With ``samples=N``
+        (models with a Gaussian head): trajectory sampling, N particles each feeding back its
+        own draw of the head (seeded by `seed`), giving ``<state>_mean`` (the particles'
+        mean), ``<state>_std`` and ``<state>_q<pct>`` per quantile. Where the run has a
+        rollout calibration (fitted on val rollouts at 95 %, per horizon and group;
+        docs/uncertainty.md) the spread is scaled by it, interpolated in horizon, unless
+        `calibrated` is False; the quantiles are Gaussian around the mean with that spread.
         """
         cols = _columns(episode, self._extra)
         n = len(cols[STATE_NAMES[0]])
@@ -237,6 +249,13 @@ class Model:
             raise InputError(f"steps={steps} from start={start} needs rows up to "
                              f"{start + steps}, the episode has {n} (rows 0..{n - 1}); "
                              "use 1 <= steps <= n - 1 - start")
+        if samples < 0 or (samples and not self.probabilistic):
+            raise InputError(f"samples={samples}: trajectory sampling needs samples >= 1 and a "
+                             f"model with a Gaussian head ({self.name} has none); for the "
+                             "others use the seed ensemble, `python eval.py ensemble=SWEEP_DIR`")
+        bad_q = [q for q in quantiles if not 0.0 < q < 1.0]
+        if bad_q:
+            raise InputError(f"quantiles must lie in (0, 1), got {bad_q}")
         _require_finite(cols, STATE_NAMES, slice(first, start + 1), index)
         _require_finite(cols, (*CONTROL_NAMES, *WIND_NAMES), slice(first, start + steps), index)
         ep = self._episode(cols)
@@ -246,11 +265,39 @@ class Model:
             return torch.from_numpy(a[None]).float().to(self.device)
 
         drive = slice(first, start + steps)  # controls and wind from the first history sample
-        out = rollout(self.net, tensor(states[first:start + 1]), tensor(ep.controls[drive]),
-                      tensor(wind[drive]), steps)
-        return self._frame(out["mean"][0].double().cpu().numpy(), None,
-                           index[start + 1:start + steps + 1])
+        args = (tensor(states[first:start + 1]), tensor(ep.controls[drive]),
+                tensor(wind[drive]), steps)
+        rows = index[start + 1:start + steps + 1]
+        if not samples:
+            out = rollout(self.net, *args)
+            return self._frame(out["mean"][0].double().cpu().numpy(), None, rows)
+        generator = torch.Generator(device=self.device).manual_seed(int(seed))
+        x = sample_rollout(self.net, *args, samples, generator)[0].double().cpu().numpy()
+        with warnings.catch_warnings():  # a particle that diverged to inf/NaN leaves the moments
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(x, axis=0)
+            std = np.nanstd(x, axis=0, ddof=1) if samples > 1 else np.zeros_like(mean)
+        if calibrated:
+            std = std * self._rollout_scale(steps)
+        frame = self._frame(mean, std, rows)
+        for q in quantiles:
+            z = NormalDist().inv_cdf(q)
+            for i, s in enumerate(STATE_NAMES):
+                frame[f"{s}_q{100 * q:02g}"] = mean[:, i] + z * std[:, i]
+        return frame
 
+    def _rollout_scale(self, steps: int) -> np.ndarray:
+        """The rollout calibration's scale of the spread at steps 1..`steps`, (steps, 12);
+        ones without a rollout calibration (and for groups it could not fit)."""
+        from ustar.eval.rollout_uncertainty import scale_at, scale_table
+
+        fit = None if self.calibration is None else self.calibration.rollout
+        if not fit:
+            return np.ones((steps, len(STATE_NAMES)))
+        horizons = [float(h) for h in fit["horizons_s"]]
+        table = scale_table(fit, horizons, fit["coverage"])
+        scale = scale_at(table, horizons, np.arange(1, steps + 1) * self.dt)
+        return np.where(np.isfinite(scale), scale, 1.0)
 
 def load_run(path: str | os.PathLike[str]) -> Model:
     """A trained run folder (or its checkpoint's folder) as a `Model` on the CPU.
