@@ -22,6 +22,7 @@ train: true            # E1 (physics only) sets false: evaluated as is
 eval: true             # run the full evaluation (eval.py) at the end
 torch_threads: null    # CPU threads per job (null: OMP_NUM_THREADS, else 1 under hydra/launcher=joblib, else physical cores)
 ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpoints/last.ckpt)
+allow_targets: []      # your own classes the config may build, e.g. [mypkg.MyEncoder] (docs/api.md)
 init_from: null        # start from another run's weights (E8: an E7 run folder, checkpoint, or E7 sweep folder)
 init_required: null    # set by experiments that must start from another (E8: E7)
 optimized_metric: val/one_step_rmse  # what train.py returns to a sweeper (Optuna): a val/ key of metrics.json, never test/

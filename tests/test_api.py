@@ -213,3 +213,24 @@ def test_simulate_scales_the_spread_by_the_rollout_calibration(
     expected = np.interp(t, horizons, [2.0, 4.0])
     np.testing.assert_allclose(cal["w_std"] / unc["w_std"], expected, rtol=1e-9)
     pd.testing.assert_frame_equal(cal.filter(like="_mean"), unc.filter(like="_mean"))
+
+
+def test_your_own_encoder_trains_and_loads_once_allowed(tiny_root: Path, tmp_path: Path) -> None:
+    from ustar.errors import UserError
+    from ustar.utils.build import ALLOWED_TARGETS
+
+    target = "tests.custom_encoder.MeanEncoder"
+    compose = _composer(tiny_root, tmp_path)
+    spec = [f"model.net.encoder._target_={target}", "~model.net.encoder.hidden",
+            "~model.net.encoder.layers", "+model.net.encoder.width=8"]
+    before = list(ALLOWED_TARGETS)
+    try:
+        with pytest.raises(UserError, match=rf"allow_targets=\[{target}\]"):  # until allowed
+            run(compose("experiment=E3", f"paths.output_dir={tmp_path / 'no'}", *spec))
+        out = tmp_path / "yes"
+        run(compose("experiment=E3", f"paths.output_dir={out}", f"allow_targets=[{target}]",
+                    *spec))
+        model = ustar.load_run(out)
+        assert type(model.net.encoder).__name__ == "MeanEncoder"
+    finally:
+        ALLOWED_TARGETS[:] = before

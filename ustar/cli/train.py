@@ -37,7 +37,7 @@ from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
 from ustar.provenance import code_provenance
-from ustar.utils.build import build, to_plain
+from ustar.utils.build import allow_target, build, is_allowed, to_plain
 
 log = logging.getLogger(__name__)
 
@@ -195,6 +195,8 @@ def check_dataset_config(cfg: DictConfig) -> None:
 def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
     check_integers(cfg)
+    for target in cfg.get("allow_targets") or []:  # the user's own classes, trusted by name
+        allow_target(str(target))
     check_loggers(cfg)
     if not str(cfg.optimized_metric).startswith("val/"):  # test data are for reporting only
         raise ConfigError(f"optimized_metric={cfg.optimized_metric}: a sweep may only optimise "
@@ -205,10 +207,13 @@ def validate(cfg: DictConfig) -> Plan:
 
     input_modes(to_plain(cfg.data.get("inputs")))
     encoder = cfg.model.net.get("encoder")
-    if encoder is not None and encoder.get("_target_") not in ENCODER_TARGETS:
-        raise ConfigError(f"model.net.encoder._target_={encoder.get('_target_')!r} is not a "
-                          f"known encoder; choose model/encoder=<{'|'.join(ENCODERS)}> "
-                          "(ustar.nn.encoders.ENCODERS lists them)")
+    target = None if encoder is None else str(encoder.get("_target_"))
+    users_own = target is not None and not target.startswith("ustar.") and is_allowed(target)
+    if target is not None and target not in ENCODER_TARGETS and not users_own:
+        raise ConfigError(f"model.net.encoder._target_={target!r} is not a known encoder; "
+                          f"choose model/encoder=<{'|'.join(ENCODERS)}> (ustar.nn.encoders."
+                          "ENCODERS lists them), or allow your own class with "
+                          f"allow_targets=[{target}] (docs/api.md)")
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)
