@@ -121,10 +121,6 @@ class Model:
         name, seed, history, dt: the variant, training seed, history length H and step [s].
     """
 
-    #: The nominal level whose calibration factor scales a reported std (a conformal
-    #: calibration has one per level; evaluation's NLL uses the same one).
-    STD_LEVEL = 0.95
-
     def __init__(self, net: NextStatePredictor, config: Any, folder: Path,
                  checkpoint: Path, calibration: Calibration | None = None) -> None:
         self.net = net.eval()
@@ -216,7 +212,10 @@ class Model:
             std = np.full_like(mean, np.nan)
             std[self.history:] = out["std"]
             if calibrated and self.calibration is not None and self.calibration.one_step:
-                std = self.calibration.one_step.std(std, self.STD_LEVEL)
+                # a conformal calibration has a factor per level: take the one the
+                # evaluation's NLL uses (the run's evaluation.uncertainty.mpiw_coverage)
+                level = float(self.config.evaluation.uncertainty.mpiw_coverage)
+                std = self.calibration.one_step.std(std, level)
         return self._frame(mean, std, index)
 
     @torch.no_grad()
