@@ -148,7 +148,7 @@ class ReferencePrior:
         ca, sa, cb, sb = torch.cos(alpha), torch.sin(alpha), torch.cos(beta), torch.sin(beta)
         fx = -drag * ca * cb - side * ca * sb + lift * sa
         fy = -drag * sb + side * cb
-        fz = -drag * sa * cb + side * sa * sb - lift * ca
+        fz = -drag * sa * cb - side * sa * sb - lift * ca
         force = torch.stack((fx, fy, fz), dim=-1) * qbar_s.unsqueeze(-1)
         moment = torch.stack((roll * b, pitch * cbar, yaw * b), dim=-1) * qbar_s.unsqueeze(-1)
         return force, moment
@@ -677,11 +677,11 @@ _FROZEN_XDOT = [
     [-0.02216260148309676, -0.005188865723753353, 0.003015692351535648,
      -3.2362030131845274e-05, 0.004275103184204896, -0.001798495914583847, 0.0, 0.0, 0.0,
      27.792588685271404, 43.289832048869435, 4.473050521669464e-05],
-    [1.5388244804361317, -0.7159679604665778, -16.251021738789532, 5.278383899822957,
-     6.527671632792052, 0.14204889545044286, 0.19661938897154188, -0.1771009833312978,
+    [1.5388244804361317, -0.7159679604665778, -16.251946042870458, 5.278423346856997,
+     6.527701548593077, 0.14204868793565573, 0.19661938897154188, -0.1771009833312978,
      0.033862519605208176, -37.285007023028804, -29.26870426106603, 8.510064757153648],
-    [-0.04368181199547161, 9.535455125741388, 33.61897015995066, -5.0767411292265265,
-     -5.94478294303879, -1.8632114507429387, -0.39713865357713407, 0.062367009373583915,
+    [-0.04368181199547161, 9.535455125741388, 33.54573272507477, -5.073615534905163,
+     -5.9424125580382325, -1.8632278932222284, -0.39713865357713407, 0.062367009373583915,
      -0.32870393085658983, 46.177154854969245, 34.90117780534031, -16.36545622035055],
 ]
 _FROZEN_DYN_STEP = [0.1, -0.05, 0.02, 0.05, -0.03, 0.04]  # next dynamic = x[:6] + this
@@ -815,3 +815,55 @@ def test_forward_agrees_with_forces_moments_breakdown(prior: C172Prior) -> None:
     out = prior(x, c, w)
     _assert_same(out[:, 0:3], uvw_dot, 1e-10)
     _assert_same(out[:, 3:6], rhs @ prior.inertia_inv.T, 1e-10)
+
+
+# --------------------------------------------------------------------------- wind to body axes
+def _jsbsim_tw2b(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """JSBSim's FGAuxiliary::UpdateWindMatrices, written out: wind axes to body axes."""
+    ca, sa, cb, sb = alpha.cos(), alpha.sin(), beta.cos(), beta.sin()
+    zero = torch.zeros_like(alpha)
+    return torch.stack((torch.stack((ca * cb, -ca * sb, -sa), -1),
+                        torch.stack((sb, cb, zero), -1),
+                        torch.stack((sa * cb, -sa * sb, ca), -1)), -2)
+
+
+def test_wind_to_body_table_is_jsbsims_rotation() -> None:
+    """The fast prior's Tw2b terms rebuild JSBSim's matrix, a rotation (det 1, orthonormal).
+
+    A sign slip in Tw2b(3,2) (+sa sb instead of -sa sb) once broke both."""
+    from ustar.physics.rigid_body import _TW2B_TERMS
+    gen = torch.Generator().manual_seed(0)
+    alpha = (torch.rand(64, generator=gen, dtype=F64) - 0.5) * 1.2
+    beta = (torch.rand(64, generator=gen, dtype=F64) - 0.5) * 1.2
+    factors = torch.stack((alpha.cos(), alpha.sin(), beta.cos(), beta.sin(),
+                           torch.ones_like(alpha)), -1)
+    table = torch.zeros(64, 3, 3, dtype=F64)
+    for row, col, first, second, sign in _TW2B_TERMS:
+        table[:, row, col] = sign * factors[:, first] * factors[:, second]
+    want = _jsbsim_tw2b(alpha, beta)
+    torch.testing.assert_close(table, want, rtol=0, atol=1e-15)
+    eye = torch.eye(3, dtype=F64).expand(64, 3, 3)
+    torch.testing.assert_close(table @ table.transpose(-1, -2), eye, rtol=0, atol=1e-14)
+
+
+def test_aero_force_is_tw2b_times_wind_axis_loads() -> None:
+    """aero_forces_moments returns Tw2b @ (-D, Y, -L) qbar S, with JSBSim's Tw2b."""
+    from ustar.physics import AERO_COEFFICIENTS, aero_forces_moments
+    gen = torch.Generator().manual_seed(1)
+    coeff = {n: torch.rand((), generator=gen, dtype=F64) - 0.5 for n in AERO_COEFFICIENTS}
+    air = torch.tensor([[50.0, 6.0, 4.0], [40.0, -8.0, 9.0], [55.0, 3.0, -2.0]], dtype=F64)
+    rates = torch.zeros(3, 3, dtype=F64)
+    surfaces = torch.zeros(3, 3, dtype=F64)
+    kw = dict(wing_area_m2=1.0, wing_span_m=1.0, chord_m=1.0, min_airspeed_mps=1.0)
+    force, _ = aero_forces_moments(coeff, air, rates, surfaces, torch.tensor(2.0, dtype=F64),
+                                   **kw)
+    u, v, w = air.unbind(-1)
+    alpha, beta = torch.atan2(w, u), torch.atan2(v, torch.sqrt(u * u + w * w))
+    c = coeff
+    lift = c["CL_0"] + c["CL_alpha"] * alpha
+    drag = c["CD_0"] + c["CD_alpha"] * alpha + c["CD_beta_abs"] * beta.abs()
+    side = c["CY_beta"] * beta
+    qbar_s = 0.5 * 2.0 * (air * air).sum(-1)
+    loads = torch.stack((-drag, side, -lift), -1) * qbar_s.unsqueeze(-1)
+    want = (_jsbsim_tw2b(alpha, beta) @ loads.unsqueeze(-1)).squeeze(-1)
+    torch.testing.assert_close(force, want, rtol=1e-12, atol=1e-10)

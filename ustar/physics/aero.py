@@ -177,7 +177,7 @@ def aero_forces_moments(
     ca, sa, cb, sb = torch.cos(alpha), torch.sin(alpha), torch.cos(beta), torch.sin(beta)
     fx = -drag * ca * cb - side * ca * sb + lift * sa
     fy = -drag * sb + side * cb
-    fz = -drag * sa * cb + side * sa * sb - lift * ca
+    fz = -drag * sa * cb - side * sa * sb - lift * ca
     force = torch.stack((fx, fy, fz), dim=-1) * qbar_s.unsqueeze(-1)
     moment = torch.stack(
         (roll * wing_span_m, pitch * chord_m, yaw * wing_span_m), dim=-1

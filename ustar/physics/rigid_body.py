@@ -523,7 +523,7 @@ _ANGLE_INDEX = (2, 1, 0, 4, 0, 2, 4, 1, 4, 4, 5, 5)
 # second factor, sign), factors indexing (ca, sa, cb, sb, 1); the zero entry is left out.
 _TW2B_TERMS = ((0, 0, 0, 2, 1.0), (0, 1, 0, 3, -1.0), (0, 2, 1, 4, -1.0),
                (1, 0, 3, 4, 1.0), (1, 1, 2, 4, 1.0),
-               (2, 0, 1, 2, 1.0), (2, 1, 1, 3, 1.0), (2, 2, 0, 4, 1.0))
+               (2, 0, 1, 2, 1.0), (2, 1, 1, 3, -1.0), (2, 2, 0, 4, 1.0))
 _TW2B_INDEX = ([t[2] for t in _TW2B_TERMS] + [t[3] for t in _TW2B_TERMS]
                + [5 + t[1] for t in _TW2B_TERMS])  # third factor: the load L_j
 #: Columns of the last product's input (``forward``): the eight Tw2b_ij L_j, the six loads,
