@@ -284,9 +284,33 @@ def test_e8_sweep_finds_the_e7_run_of_its_own_seed(cfg, tmp_path: Path) -> None:
 
 def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None:
     run(cfg("experiment=E2", f"paths.output_dir={tmp_path / 'e2'}"))
-    with pytest.raises(ConfigError, match="does not match"):
-        run(cfg("experiment=E8", f"init_from={tmp_path / 'e2'}",
+    with pytest.raises(ConfigError, match="is a E2 run; this experiment starts from a trained E7"):
+        validate(cfg("experiment=E8", f"init_from={tmp_path / 'e2'}",
+                     "schedule.stages.0.horizon=20", f"paths.output_dir={tmp_path / 'e8'}"))
+    # a bare checkpoint (no run folder to name its variant) is refused by its weights
+    bare = tmp_path / "bare.ckpt"
+    bare.write_bytes((tmp_path / "e2/checkpoints/last.ckpt").read_bytes())
+    with pytest.raises(ConfigError, match="does not match.*start from a E7 run"):
+        run(cfg("experiment=E8", f"init_from={bare}",
                 "schedule.stages.0.horizon=20", f"paths.output_dir={tmp_path / 'e8'}"))
+
+
+def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None:
+    """E9 = E5 + the 250-step rollout stage: it needs an E5 run, and starts from its weights."""
+    with pytest.raises(ConfigError, match="starts from a trained E5 run: train it first"):
+        validate(cfg("experiment=E9"))
+    run(cfg("experiment=E4", f"paths.output_dir={tmp_path / 'e4'}"))
+    with pytest.raises(ConfigError, match="is a E4 run; this experiment starts from a trained E5"):
+        validate(cfg("experiment=E9", f"init_from={tmp_path / 'e4'}"))
+    run(cfg("experiment=E5", "budget.epoch_scale=0.05", f"paths.output_dir={tmp_path / 'e5'}"))
+    e9 = cfg("experiment=E9", f"init_from={tmp_path / 'e5'}", "schedule.stages.0.horizon=20",
+             f"paths.output_dir={tmp_path / 'e9'}")
+    plan = validate(e9)
+    assert plan.init == tmp_path / "e5/checkpoints/last.ckpt"
+    assert [s["horizon"] for s in plan.schedule.stages] == [20]
+    metrics = run(e9)
+    assert metrics["run/init_from"] == str(plan.init)
+    assert metrics["test/one_step_rmse"] > 0 and "test/one_step_picp95" in metrics
 
 
 @pytest.mark.parametrize(("override", "message"), [

@@ -59,7 +59,13 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
     """
     p = Path(path)
     if required is None or not p.is_dir() or runs.is_run_folder(p):
-        return checkpoint_file(p, "init_from")
+        found = checkpoint_file(p, "init_from")
+        variant = runs.checkpoint_variant(found)
+        if required is not None and variant is not None and variant != required:
+            raise ConfigError(f"init_from={path} is a {variant} run; this experiment starts "
+                              f"from a trained {required} run (python train.py "
+                              f"experiment={required}): pass its run folder or checkpoint")
+        return found
     try:
         found = [r for r in runs.find_runs(p, unique=False) if r.variant == required]
     except runs.RunError as err:
@@ -250,18 +256,18 @@ def validate(cfg: DictConfig) -> Plan:
     return Plan(schedule, horizon, init, resume)
 
 
-def load_weights(module: DynamicsModule, path: Path) -> None:
-    """Copy a checkpoint's network weights (and its normalisation) into `module`."""
+def load_weights(module: DynamicsModule, path: Path, parent: str | None = None) -> None:
+    """Copy a checkpoint's network weights (and its normalisation) into `module`; `parent`
+    names the variant it must come from (``init_required``), for the message."""
     ckpt = runs.read_checkpoint(path, "give init_from= another run or checkpoint")
     hint = f"init_from={path}: its network does not match this experiment's"
+    must = "" if parent is None else f"; start from a {parent} run"
     try:
         missing, unexpected = module.load_state_dict(ckpt["state_dict"], strict=False)
     except RuntimeError as err:  # shape mismatches
-        raise ConfigError(f"{hint} ({str(err).splitlines()[1].strip()}); E8 must start from "
-                          "an E7 run") from None
+        raise ConfigError(f"{hint} ({str(err).splitlines()[1].strip()}){must}") from None
     if unexpected or [m for m in missing if m.startswith("net.")]:
-        raise ConfigError(f"{hint} (missing {missing[:5]}, unexpected {unexpected[:5]}); E8 "
-                          "must start from an E7 run")
+        raise ConfigError(f"{hint} (missing {missing[:5]}, unexpected {unexpected[:5]}){must}")
 
 
 def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
@@ -330,7 +336,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     module.net.norm.set(datamodule.stats)
     if plan.init is not None:
         log.info("starting from the weights of %s", plan.init)
-        load_weights(module, plan.init)
+        load_weights(module, plan.init, cfg.get("init_required"))
         module.net.norm.set(datamodule.stats)  # fitted on this run's own train episodes
 
     callbacks: list[Any] = [build(c) for c in to_plain(cfg.callbacks).values()]
