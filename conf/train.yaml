@@ -12,6 +12,7 @@ defaults:
   - budget: full
   - evaluation: default
   - experiment: null
+  - fidelity: null        # fidelity=moderate|coarse: a degraded physics prior (conf/fidelity/)
   - sweep: null
   - hparams_search: null  # hparams_search=E3_optuna -m: an Optuna search (docs/training.md)
   - override hydra/job_logging: default

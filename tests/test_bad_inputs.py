@@ -178,6 +178,12 @@ RUN_CASES: list[Case] = [
     Case("train_resume_e2_as_e3", (*TRAIN, "experiment=E3", "ckpt_path={tmp}/e2"),
          "checkpoint of E2, but this run is E3", unchanged=("{tmp}/logs", "{tmp}/e2"),
          setup=e2_checkpoint),
+    Case("train_fidelity_without_a_prior", (*TRAIN, "experiment=E2", "fidelity=coarse"),
+         "fidelity=coarse degrades a physics prior, and E2 has none",
+         unchanged=("{tmp}/logs",)),
+    Case("train_fidelity_negative_scale", (*TRAIN, "experiment=E1", "fidelity=coarse",
+                                           "model.net.physics.fidelity.thrust_scale=-0.7"),
+         "scales must be positive and finite", unchanged=("{tmp}/logs",), slow=True),
     Case("eval_missing_run", (*EVAL, "run={tmp}/nope"), "run={tmp}/nope: no such folder"),
     Case("eval_run_without_checkpoints", (*EVAL, "run={tmp}/r"), "has no checkpoints/last.ckpt",
          setup=lambda p: fake_run(p["tmp"] / "r", "E2", {}) or

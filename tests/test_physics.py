@@ -867,3 +867,49 @@ def test_aero_force_is_tw2b_times_wind_axis_loads() -> None:
     loads = torch.stack((-drag, side, -lift), -1) * qbar_s.unsqueeze(-1)
     want = (_jsbsim_tw2b(alpha, beta) @ loads.unsqueeze(-1)).squeeze(-1)
     torch.testing.assert_close(force, want, rtol=1e-12, atol=1e-10)
+
+
+# --------------------------------------------------------------------------- prior fidelity
+def _fidelity(name: str) -> dict:
+    spec = OmegaConf.to_container(OmegaConf.load(CONFIG.parents[2] / f"fidelity/{name}.yaml"))
+    assert isinstance(spec, dict)
+    return spec
+
+
+def test_exact_fidelity_is_the_files_prior(prior: C172Prior) -> None:
+    exact = _build(fidelity=_fidelity("exact")).double()
+    assert torch.equal(exact.coefficients, prior.coefficients)
+    assert torch.equal(exact.inertia, prior.inertia)
+    x, c, w = _t(_FROZEN_X), _t(_FROZEN_C), _t(_FROZEN_W)
+    assert torch.equal(exact(x, c, w), prior(x, c, w))
+
+
+def test_coarse_fidelity_scales_derivatives_thrust_and_inertia(prior: C172Prior) -> None:
+    from ustar.physics.rigid_body import TRIM_TERMS
+
+    spec = _fidelity("coarse")
+    coarse = _build(fidelity=spec).double()
+    assert coarse.fidelity["name"] == "coarse"
+    have, file = coarse.coefficient_dict(), prior.coefficient_dict()
+    for name in COEFFICIENT_NAMES:
+        if name in TRIM_TERMS or name.startswith("prop_roll_moment"):
+            factor = 1.0  # trim terms kept; the propeller torque follows the thrust
+        elif name.startswith("thrust_"):
+            factor = spec["thrust_scale"]
+        else:
+            factor = spec["aero_derivative_scale"]
+        torch.testing.assert_close(have[name], file[name] * factor, rtol=1e-6, atol=0)  # float32
+    torch.testing.assert_close(coarse.inertia, prior.inertia * spec["inertia_scale"])
+    x, c, w = _t(_FROZEN_X), _t(_FROZEN_C), _t(_FROZEN_W)
+    moved = (coarse(x, c, w) - prior(x, c, w))[:, :6].abs().amax()
+    assert moved > 0.1  # m/s^2 or rad/s^2: a prior wrong enough to matter
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ({"thrust_scale": 0.0}, "positive and finite"),
+    ({"inertia_scale": float("nan")}, "positive and finite"),
+    ({"mass_scale": 0.9}, "unknown keys"),
+])
+def test_bad_fidelity_is_refused(spec: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        _direct(fidelity=spec)

@@ -220,6 +220,18 @@ def validate(cfg: DictConfig) -> Plan:
                           f"choose model/encoder=<{'|'.join(ENCODERS)}> (ustar.nn.encoders."
                           "ENCODERS lists them), or allow your own class with "
                           f"allow_targets=[{target}] (docs/api.md)")
+    physics = cfg.model.net.get("physics")
+    if physics is not None and physics.get("_target_") is None and "fidelity" in physics:
+        raise ConfigError(f"fidelity={physics.fidelity.get('name')} degrades a physics prior, "
+                          f"and {cfg.name} has none (model.net.physics is null): use it with "
+                          "E1, E3-E5, E7-E9, or drop fidelity=")
+    if physics is not None and physics.get("fidelity") is not None:
+        from ustar.physics.rigid_body import fidelity_scales
+
+        try:
+            fidelity_scales(to_plain(physics.fidelity))
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)

@@ -14,7 +14,9 @@ heading enters only through the wind.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -85,6 +87,11 @@ class C172Prior(nn.Module):
             and propeller torque scale with ``density / reference``.
         min_airspeed_mps: numerical floor on the airspeed in the aerodynamic terms.
         trainable: make the coefficients an ``nn.Parameter``.
+        fidelity: a deliberately degraded prior (`fidelity_scales`): ``aero_derivative_scale``
+            multiplies every aerodynamic coefficient except the zero-angle terms
+            (`TRIM_TERMS`), ``thrust_scale`` the thrust fit (the propeller's roll torque follows the
+            thrust), ``inertia_scale`` the inertia
+            tensor; None or all 1 is the file's prior (conf/model/physics/fidelity/).
         **coefficients: every name in `COEFFICIENT_NAMES` as a float.
 
     Raises:
@@ -126,9 +133,11 @@ class C172Prior(nn.Module):
         thrust_reference_density_kgm3: float,
         min_airspeed_mps: float,
         trainable: bool = False,
+        fidelity: Mapping[str, Any] | None = None,
         **coefficients: float,
     ) -> None:
         super().__init__()
+        scales = fidelity_scales(fidelity)
         missing = [n for n in COEFFICIENT_NAMES if n not in coefficients]
         unknown = sorted(set(coefficients) - set(COEFFICIENT_NAMES))
         if missing or unknown:
@@ -139,7 +148,7 @@ class C172Prior(nn.Module):
             )
         if not mass_kg > 0.0:
             raise ValueError(f"physics.mass_kg: must be positive, got {mass_kg}.")
-        inertia = torch.tensor(inertia_kgm2, dtype=torch.float64)
+        inertia = torch.tensor(inertia_kgm2, dtype=torch.float64) * scales["inertia_scale"]
         if inertia.shape != (3, 3) or not torch.allclose(inertia, inertia.T):
             raise ValueError(
                 f"physics.inertia_kgm2: expected a symmetric 3x3 matrix, got {inertia_kgm2}."
@@ -188,7 +197,10 @@ class C172Prior(nn.Module):
         self.register_buffer("thrust_offset", torch.tensor(list(thrust_offset_m), dtype=dtype))
         #: ISA density at `density_altitude_m` [kg/m^3] (a float, exact in any dtype).
         self.nominal_density = float(isa_density(self.density_altitude_m, **self.isa))
-        values = torch.tensor([float(coefficients[n]) for n in COEFFICIENT_NAMES], dtype=dtype)
+        #: the fidelity level's name and scales (``exact``: all 1, the file's values)
+        self.fidelity = {"name": str((fidelity or {}).get("name", "exact")), **scales}
+        values = torch.tensor([float(coefficients[n]) * _coefficient_scale(n, scales)
+                               for n in COEFFICIENT_NAMES], dtype=dtype)
         self.trainable = bool(trainable)
         if self.trainable:
             self.coefficients = nn.Parameter(values)
@@ -531,6 +543,34 @@ _TW2B_INDEX = ([t[2] for t in _TW2B_TERMS] + [t[3] for t in _TW2B_TERMS]
 #: (V, V_uw, V_eps), throttle, throttle^2 and, with a varying density, 1.
 _EOM_COLUMNS = {"tw2b_loads": 0, "loads": 8, "w_x_v": 14, "w_x_jw": 17, "attitude": 20,
                 "kin": 38, "speeds": 44, "throttle": 47, "one": 49}
+
+
+#: Zero-angle aerodynamic terms the fidelity knob leaves alone: a user's prior usually has the
+#: trim (lift, drag, pitching moment at zero alpha) right and the derivatives wrong.
+TRIM_TERMS: tuple[str, ...] = ("CL_0", "CD_0", "Cm_0")
+_FIDELITY_KEYS = ("aero_derivative_scale", "thrust_scale", "inertia_scale")
+
+
+def fidelity_scales(fidelity: Mapping[str, Any] | None) -> dict[str, float]:
+    """The three positive scales of a fidelity level (all 1.0 when None), validated."""
+    spec = dict(fidelity or {})
+    spec.pop("name", None)
+    unknown = sorted(set(spec) - set(_FIDELITY_KEYS))
+    if unknown:
+        raise ValueError(f"physics.fidelity: unknown keys {unknown}; expected name and "
+                         f"{list(_FIDELITY_KEYS)} (conf/model/physics/fidelity/).")
+    scales = {k: float(spec.get(k, 1.0)) for k in _FIDELITY_KEYS}
+    bad = {k: v for k, v in scales.items() if not (math.isfinite(v) and v > 0.0)}
+    if bad:
+        raise ValueError(f"physics.fidelity: scales must be positive and finite, got {bad}.")
+    return scales
+
+
+def _coefficient_scale(name: str, scales: Mapping[str, float]) -> float:
+    """The factor of coefficient `name` at a fidelity level."""
+    if name in THRUST_COEFFICIENTS:  # the thrust fit; the propeller torque follows the thrust
+        return 1.0 if name.startswith("prop_roll_moment") else scales["thrust_scale"]
+    return 1.0 if name in TRIM_TERMS else scales["aero_derivative_scale"]
 
 
 def _pair(values: Sequence[float], name: str) -> tuple[float, float]:
