@@ -233,3 +233,49 @@ def test_logged_dataset_uses_its_own_estimates() -> None:
     clean = evaluation_inputs(None, None, kind="px4")
     assert clean.cross_mode  # a clean-trained model on a log: labelled, never silent
     assert clean.metrics()["inputs/data"] == "logged (states=observed,wind=estimated)"
+
+
+def test_an_observed_runs_calibration_is_fitted_on_observed_val_inputs(
+        cfg, tmp_path: Path, settings) -> None:
+    """The one-step calibration of a run trained on observed states is fitted on val with
+    observed inputs (as the model is used), says so, and an older clean fit is refitted."""
+    from tests.test_data_hardening import rewrite_episode
+    from ustar.eval.calibration import calibration_path, fit_levels, fit_one_step, val_errors
+    from ustar.runs import load_run
+
+    def noisy_obs(ep: Episode) -> None:  # the tiny dataset's val obs_* equal the clean states
+        rng = np.random.default_rng(0)
+        for s in STATE_NAMES:
+            col = ep.extra[f"obs_{s}"]
+            col += 0.3 * (col.std() + 1e-3) * rng.standard_normal(col.shape)
+
+    root = rewrite_episode(Path(cfg().data.root), tmp_path / "data", noisy_obs,
+                           "val/episode_0003.parquet")
+    run_dir = tmp_path / "e5obs"
+    run(cfg("experiment=E5", "budget.epoch_scale=0.05", "data.inputs.states=observed",
+            "eval=false", f"data.root={root}", f"paths.output_dir={run_dir}"))
+    quick = {**settings, "subsets": ["test"], "figures": {**settings["figures"],
+                                                          "enabled": False}}
+    got = evaluate_run(run_dir, quick)
+    assert got["calibration/fitted_inputs"] == "states=observed,wind=true"
+    saved = json.loads(calibration_path(run_dir).read_text())
+    assert saved["fitted_on"]["inputs"] == "states=observed,wind=true"
+    # the stored scales are the fit on observed val windows, not on clean ones
+    run_cfg, module, _ = load_run(run_dir)
+    net = module.net.eval()
+    val = load_dataset(run_cfg.data.root, ["val"]).episodes("val")
+    seed = int(load_dataset(run_cfg.data.root, ["val"]).manifest.get("seed") or 0)
+    levels = fit_levels(quick["uncertainty"])
+    fits = {name: fit_one_step(*val_errors(net, val, int(run_cfg.data.history), 4096, modes,
+                                           seed), "scale", levels, 1e-6)
+            for name, modes in (("observed", OBSERVED), ("clean", None))}
+    scales = [saved["one_step"]["states"][s]["scale"] for s in STATE_NAMES]
+    np.testing.assert_allclose(scales, [fits["observed"].states[s]["scale"] for s in STATE_NAMES])
+    assert not np.allclose(scales, [fits["clean"].states[s]["scale"] for s in STATE_NAMES])
+    # a file fitted on clean inputs (before the fix) is stale for this run: refitted
+    saved["fitted_on"].pop("inputs")
+    saved["one_step"]["states"]["u"]["scale"] = 123.0
+    calibration_path(run_dir).write_text(json.dumps(saved))
+    again = evaluate_run(run_dir, quick)
+    assert again["calibration/factor/u"] != 123.0
+    assert again["calibration/fitted_inputs"] == "states=observed,wind=true"

@@ -43,6 +43,7 @@ is refused with a `CalibrationError` naming what differs.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,8 +54,10 @@ import numpy as np
 
 from ustar.channels import STATE_NAMES
 from ustar.data.episodes import atomic_write_json, load_dataset, sha256_file
+from ustar.data.inputs import InputModes, input_modes, require_observed
 from ustar.errors import UserError
 from ustar.metrics.functional import gaussian_z, nominal_levels
+from ustar.utils.build import to_plain
 
 if TYPE_CHECKING:
     from omegaconf import DictConfig
@@ -68,6 +71,9 @@ VERSION = 1
 METHODS = ("scale", "conformal", "none")
 #: The subset every calibration is fitted on (SPEC §6: val, never test or OOD).
 FIT_SUBSET = "val"
+#: `InputModes().label`: clean states, true wind (every run before #14)
+DEFAULT_INPUTS = InputModes().label
+log = logging.getLogger(__name__)
 
 
 class CalibrationError(UserError):
@@ -100,6 +106,7 @@ class FittedOn:
     subset: str
     episodes: list[int]
     data_root: str
+    inputs: str = DEFAULT_INPUTS  # the input modes of the fit: the run's own (data.inputs)
 
 
 @dataclass(frozen=True)
@@ -148,7 +155,10 @@ class Calibration:
                     "checkpoint_sha256": self.run.checkpoint_sha256},
             "fitted_on": {"subset": self.fitted_on.subset,
                           "episodes": [int(i) for i in self.fitted_on.episodes],
-                          "data_root": self.fitted_on.data_root},
+                          "data_root": self.fitted_on.data_root,
+                          # written only for realistic inputs: clean runs' files stay as they were
+                          **({} if self.fitted_on.inputs == DEFAULT_INPUTS
+                             else {"inputs": self.fitted_on.inputs})},
             "one_step": None if self.one_step is None else {
                 "method": self.one_step.method,
                 "states": {n: {k: float(v) for k, v in self.one_step.states[n].items()}
@@ -176,6 +186,8 @@ class Calibration:
                 or not isinstance(fit.get("episodes"), list) \
                 or not all(isinstance(i, int) for i in fit["episodes"]):
             raise bad("'fitted_on' needs subset, data_root (strings) and episodes (ids)")
+        if not isinstance(fit.get("inputs", DEFAULT_INPUTS), str):
+            raise bad("'fitted_on.inputs' must be a string like 'states=observed,wind=true'")
         one = obj.get("one_step")
         one_step = None
         if one is not None:
@@ -206,7 +218,8 @@ class Calibration:
         if rollout is not None and not isinstance(rollout, dict):
             raise bad("'rollout' must be an object or null")
         return cls(RunIdentity(run["name"], run["checkpoint"], run["checkpoint_sha256"]),
-                   FittedOn(fit["subset"], list(fit["episodes"]), fit["data_root"]),
+                   FittedOn(fit["subset"], list(fit["episodes"]), fit["data_root"],
+                            fit.get("inputs", DEFAULT_INPUTS)),
                    one_step, rollout)
 
 
@@ -322,11 +335,13 @@ def check_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def val_errors(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
-               batch_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One-step errors (N, 12), std (N, 12) and episode index (N,) of every val window."""
+               batch_size: int, inputs: InputModes | None = None, seed: int = 0
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One-step errors (N, 12), std (N, 12) and episode index (N,) of every val window, the
+    history holding `inputs` (None: clean; `seed`: the dataset's, for the wind estimate)."""
     from ustar.eval.evaluate import one_step_predictions
 
-    pred = one_step_predictions(net, episodes, history, batch_size)
+    pred = one_step_predictions(net, episodes, history, batch_size, inputs, seed)
     index = np.repeat(np.array([e.id for e in episodes]),
                       [e.length - history for e in episodes])
     return pred["mean"] - pred["target"], pred["std"], index
@@ -345,13 +360,18 @@ def ensure_one_step(run_dir: str | Path, cfg: DictConfig, net: NextStatePredicto
     if c["method"] == "none" or not net.probabilistic:
         return None
     identity = RunIdentity.of(cfg, ckpt)
+    modes = input_modes(to_plain(cfg.data.get("inputs")), "the run's data.inputs")
     cal = None
     try:
         cal = load_calibration(run_dir, identity)
     except CalibrationError:
         if not c["refit"]:  # refit overwrites an invalid or foreign file
             raise
-    if cal is not None and cal.one_step is not None and not c["refit"]:
+    stale = cal is not None and cal.fitted_on.inputs != modes.label
+    if stale:  # fitted before #14's fix on clean inputs: the run reads other ones
+        log.info("%s was fitted with inputs %s, the run reads %s: refitting",
+                 calibration_path(run_dir), cal.fitted_on.inputs, modes.label)
+    if cal is not None and cal.one_step is not None and not c["refit"] and not stale:
         if cal.one_step.method != c["method"]:
             raise CalibrationError(
                 f"{calibration_path(run_dir)} holds a {cal.one_step.method!r} calibration, "
@@ -363,11 +383,16 @@ def ensure_one_step(run_dir: str | Path, cfg: DictConfig, net: NextStatePredicto
     root = Path(str(cfg.data.root)).resolve()
     val = load_dataset(root, [FIT_SUBSET], verify=bool(cfg.data.get("verify", True)))
     episodes = val.episodes(FIT_SUBSET)
+    if modes.states == "observed":
+        require_observed(episodes, f"{root}/{FIT_SUBSET}")
+    # fitted in the run's own input modes: the intervals of the model as it is used
     err, std, index = val_errors(net, episodes, int(cfg.data.history),
-                                 int(settings["batch_size"]))
+                                 int(settings["batch_size"]), modes,
+                                 int(val.manifest.get("seed") or 0))
     one = fit_one_step(err, std, index, c["method"], fit_levels(settings["uncertainty"]),
                        float(c["min_factor"]))
-    fitted = FittedOn(FIT_SUBSET, [e.id for e in episodes], str(root))
-    cal = Calibration(identity, fitted, one, None if cal is None else cal.rollout)
+    fitted = FittedOn(FIT_SUBSET, [e.id for e in episodes], str(root), modes.label)
+    keep = None if cal is None or stale else cal.rollout
+    cal = Calibration(identity, fitted, one, keep)
     save_calibration(run_dir, cal)
     return cal

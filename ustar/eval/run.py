@@ -126,6 +126,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         fit = cal.fitted_on
         metrics["calibration/fitted_on"] = (f"{fit.subset} episodes {fit.episodes} of "
                                             f"{fit.data_root}")
+        metrics["calibration/fitted_inputs"] = fit.inputs
         level = float(settings["uncertainty"]["mpiw_coverage"])
         metrics.update({f"calibration/factor/{n}": float(f) for n, f in
                         zip(STATE_NAMES, one_step.factor(level))})
