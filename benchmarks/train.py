@@ -127,7 +127,8 @@ def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], step
                   long_steps: int) -> dict[int, dict[str, float]]:
     """Seconds per optimiser step of E5 and E5s at each horizon (rollout loss; one-step mse
     at horizon 1). Horizons >= 50 take `long_steps` steps and no warm-up step (the shorter
-    horizons have warmed allocator and threads)."""
+    horizons have warmed allocator and threads).
+    """
     out: dict[int, dict[str, float]] = {}
     for horizon in horizons:
         n = steps if horizon < 50 else long_steps
@@ -161,7 +162,8 @@ def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: in
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
                   batch_size: int, full: dict) -> float:
     """Seconds of a budget=full training run of `experiment`: per stage, measured seconds per
-    training step x full training batches per epoch + the validation pass, x epochs."""
+    training step x full training batches per epoch + the validation pass, x epochs.
+    """
     cfg = compose_experiment(experiment)
     stages = [dict(s) for s in cfg.schedule.stages]
     schedule = StageSchedule(stages, float(cfg.budget.epoch_scale))

@@ -63,7 +63,8 @@ def _composer(root: Path, tmp_path: Path,
               ) -> Callable[..., DictConfig]:
     """compose(*overrides): the training config on the dataset in `root`, smoke budget,
     with the `generator` overrides (default: the folder's own generator config, resolved as
-    train.py resolves it first, so that the model's dt and the episode length are known)."""
+    train.py resolves it first, so that the model's dt and the episode length are known).
+    """
     from ustar.cli.train import check_dataset_config
 
     def compose_(*overrides: str) -> DictConfig:

@@ -62,7 +62,8 @@ class Case:
 
 def snapshot(path: Path) -> dict[str, str]:
     """The SHA-256 of every file below `path` (or of `path` itself); empty if there is none
-    (a folder left holding only empty folders counts as absent)."""
+    (a folder left holding only empty folders counts as absent).
+    """
     if not path.exists():
         return {}
     files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())

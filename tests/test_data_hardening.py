@@ -50,7 +50,8 @@ ROW = 62
 def rewrite_episode(tiny_root: Path, dest: Path, change: Callable[[Episode], None],
                     file: str = TARGET) -> Path:
     """A copy of the tiny dataset whose episode `file` is changed by `change(episode)` and
-    re-checksummed, so that only the contents can tell (as in the issue's report)."""
+    re-checksummed, so that only the contents can tell (as in the issue's report).
+    """
     shutil.copytree(tiny_root, dest)
     manifest = json.loads((dest / MANIFEST).read_text())
     entry = next(e for e in manifest["episodes"] if e["file"] == file)
@@ -202,7 +203,8 @@ def test_from_manifest_needs_an_existing_folder_named_explicitly(tmp_path: Path)
 # -- damaged manifests, moved folders, interrupted runs, file modes --------------------------
 def default_manifest_copy(tiny_root: Path, dest: Path) -> dict:
     """A copy of the tiny dataset whose manifest records the default generator config, so
-    that ``python -m ustar.data.generate root=dest`` compares equal and reads on."""
+    that ``python -m ustar.data.generate root=dest`` compares equal and reads on.
+    """
     from ustar.data.generate import compose_dataset_config
 
     shutil.copytree(tiny_root, dest)

@@ -210,7 +210,8 @@ def chain_of(spec: dict, channel: str, sign: float) -> actuators.SurfaceChain:
 
 def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -> dict:
     """Per surface (and the effective aileron): error vs the ideal surface [deg], the
-    settled mask, the last-10-s mask, and the chain model's error vs JSBSim [rad]."""
+    settled mask, the last-10-s mask, and the chain model's error vs JSBSim [rad].
+    """
     cols, params = sim.simulate_episode(spec, episode_id, overrides,
                                         extra_reads=tuple(s for _, _, s in SURFACES))
     trim, d, t = params["trim"], params["delay_steps"], cols["t"]
@@ -236,7 +237,8 @@ def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -
 
 def settled_mask(chain: actuators.SurfaceChain, cmd: np.ndarray, x0: float) -> np.ndarray:
     """False for SETTLE_STEPS after each reversal of the ideal surface and after each step
-    where the ideal itself moves at the rate limit (the surface cannot add the band)."""
+    where the ideal itself moves at the rate limit (the surface cannot add the band).
+    """
     ideal = chain.ideal(chain.control(cmd), x0)
     s = actuators.motion_direction(ideal, x0)
     events = np.diff(s, prepend=0.0) != 0.0

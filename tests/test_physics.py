@@ -644,7 +644,8 @@ def _cfg_plain(**overrides: object) -> dict:
 
 def _wide_batch(n: int, dtype: torch.dtype, seed: int = 0) -> tuple[torch.Tensor, ...]:
     """States, commands and wind well beyond the data's envelope: big angles and rates,
-    commands past their clips (|c| up to 1.2, throttle -0.2..1.2), 3 m/s wind."""
+    commands past their clips (|c| up to 1.2, throttle -0.2..1.2), 3 m/s wind.
+    """
     gen = torch.Generator().manual_seed(seed)
     base = _t([51.4, 0.0, 0.95, 0, 0, 0, 0, 0.018, 0, 0, 0, 0])
     spread = _t([5, 3, 3, 0.3, 0.3, 0.3, 0.5, 0.3, 3, 100, 100, 50])
@@ -658,7 +659,8 @@ def _assert_same(fast: torch.Tensor, ref: torch.Tensor, rel: float) -> None:
     """|fast - ref| <= rel * (largest |ref| of that channel over the batch), per channel.
 
     Relative to the channel's scale, not to each value: near trim u_dot is a difference of
-    terms of ~10 m/s^2, so float32 rounding alone is ~1e-6 m/s^2 whatever the code."""
+    terms of ~10 m/s^2, so float32 rounding alone is ~1e-6 m/s^2 whatever the code.
+    """
     assert fast.shape == ref.shape and fast.dtype == ref.dtype
     flat = ref.reshape(-1, ref.shape[-1])
     scale = flat.abs().amax(0).clamp_min(1e-300)
@@ -830,7 +832,8 @@ def _jsbsim_tw2b(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
 def test_wind_to_body_table_is_jsbsims_rotation() -> None:
     """The fast prior's Tw2b terms rebuild JSBSim's matrix, a rotation (det 1, orthonormal).
 
-    A sign slip in Tw2b(3,2) (+sa sb instead of -sa sb) once broke both."""
+    A sign slip in Tw2b(3,2) (+sa sb instead of -sa sb) once broke both.
+    """
     from ustar.physics.rigid_body import _TW2B_TERMS
     gen = torch.Generator().manual_seed(0)
     alpha = (torch.rand(64, generator=gen, dtype=F64) - 0.5) * 1.2

@@ -1,5 +1,6 @@
 """Uncertainty through the rollout: trajectory sampling, interval scores, the val
-calibration, the seed ensemble and their refusals (issue 13, item 3)."""
+calibration, the seed ensemble and their refusals (issue 13, item 3).
+"""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ CPU = torch.device("cpu")
 
 class ToyAR:
     """x' = a x + b tanh(mean of the window) + sigma eps: an AR(1) "net" with a known
-    predictive law, any history length (Predictor signature)."""
+    predictive law, any history length (Predictor signature).
+    """
 
     def __init__(self, a: float = 0.9, sigma: float = 0.1, b: float = 0.05) -> None:
         self.a, self.sigma, self.b = a, sigma, b

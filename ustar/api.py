@@ -63,7 +63,8 @@ class Step(NamedTuple):
 
 def _columns(episode: EpisodeLike, extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
     """The model's input columns (and the `extra` ones) of an episode as float64 arrays of
-    one length."""
+    one length.
+    """
     if isinstance(episode, pd.DataFrame):
         present = set(map(str, episode.columns))
         get = lambda c: episode[c].to_numpy()  # noqa: E731
@@ -287,7 +288,8 @@ class Model:
 
     def _rollout_scale(self, steps: int) -> np.ndarray:
         """The rollout calibration's scale of the spread at steps 1..`steps`, (steps, 12);
-        ones without a rollout calibration (and for groups it could not fit)."""
+        ones without a rollout calibration (and for groups it could not fit).
+        """
         from ustar.eval.rollout_uncertainty import scale_at, scale_table
 
         fit = None if self.calibration is None else self.calibration.rollout

@@ -13,4 +13,5 @@ class UserError(ValueError):
 
 class ConfigError(UserError):
     """A config that cannot run (a value out of range, keys that contradict each other);
-    raised before any data or training work."""
+    raised before any data or training work.
+    """

@@ -76,7 +76,8 @@ class StageSchedule(L.Callback):
 
     def describe(self, index: int, present: Collection[str] = GROUPS) -> str:
         """One line on stage `index`: its epochs, what trains (of the `present` parameter
-        groups), its losses, horizon and lr."""
+        groups), its losses, horizon and lr.
+        """
         stage = self.stages[index]
         first = sum(self.epochs[:index])
         trains = sorted({g for t in stage.get("train", ["all"]) for g in ALIASES.get(t, (t,))

@@ -173,7 +173,8 @@ def check_dataset_config(cfg: DictConfig) -> None:
 
     Own flights (``data=px4``, ``data=own``: a ``data.split`` config) have no generator:
     ``data.root`` becomes the folder of the split of that folder, which the run records
-    (``data.source`` keeps the folder split; `ustar.data.own`)."""
+    (``data.source`` keeps the folder split; `ustar.data.own`).
+    """
     if "split" in cfg.data:
         if cfg.data.get("split") is not None and cfg.data.get("source") is None:
             split = to_plain(cfg.data.split)
@@ -258,7 +259,8 @@ def validate(cfg: DictConfig) -> Plan:
 
 def load_weights(module: DynamicsModule, path: Path, parent: str | None = None) -> None:
     """Copy a checkpoint's network weights (and its normalisation) into `module`; `parent`
-    names the variant it must come from (``init_required``), for the message."""
+    names the variant it must come from (``init_required``), for the message.
+    """
     ckpt = runs.read_checkpoint(path, "give init_from= another run or checkpoint")
     hint = f"init_from={path}: its network does not match this experiment's"
     must = "" if parent is None else f"; start from a {parent} run"
@@ -281,7 +283,8 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
 
 def physical_cores() -> int:
     """Physical CPU cores this process may use (hyper-threads counted once; Linux
-    /proc/cpuinfo, else the logical count)."""
+    /proc/cpuinfo, else the logical count).
+    """
     import os
 
     logical = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
@@ -300,7 +303,8 @@ def thread_count(requested: Any) -> int:
     """The torch threads of a job: ``torch_threads=N`` if given; else OMP_NUM_THREADS if
     set; else 1 under a launcher that runs jobs side by side on this machine
     (``hydra/launcher=joblib``: one thread per job, never oversubscribed); else the
-    physical cores (a SLURM job sees its allocation)."""
+    physical cores (a SLURM job sees its allocation).
+    """
     import os
 
     if requested:
@@ -406,7 +410,8 @@ def make_loggers(cfg: DictConfig) -> list[Any]:
 def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) -> None:
     """Record the run's hyperparameters (``hparams_keys``) with its headline results
     (``hparams_metrics``) in every logger, so runs compare side by side (TensorBoard's
-    HPARAMS view), and log a summary of those results."""
+    HPARAMS view), and log a summary of those results.
+    """
     params = {key: to_plain(OmegaConf.select(cfg, key)) for key in cfg.hparams_keys}
     headline = {k: float(metrics[k]) for k in cfg.hparams_metrics
                 if isinstance(metrics.get(k), (int, float)) and math.isfinite(metrics[k])}

@@ -316,7 +316,8 @@ ROOT_ARGUMENT = re.compile(r"(?<!\S)root=('(?:[^'\\]|\\.)*'|\S+)")
 
 def regenerate_hint(root: str | os.PathLike[str], manifest: dict[str, Any]) -> str:
     """The command that repairs the dataset folder `root`, as its manifest records it but
-    naming `root` itself (the manifest of a moved or copied folder names where it was made)."""
+    naming `root` itself (the manifest of a moved or copied folder names where it was made).
+    """
     hint = manifest.get("regenerate")
     if not hint:
         return f"regenerate the dataset in {root}"
@@ -340,7 +341,8 @@ def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
 def check_same_config(root: str | os.PathLike[str], manifest: dict[str, Any],
                       config: dict[str, Any]) -> None:
     """Raise `DatasetError` naming the differing keys unless the folder `root` was made with
-    the generator config `config`, as its manifest records it."""
+    the generator config `config`, as its manifest records it.
+    """
     diffs = config_diff(manifest.get("config") or {}, config)
     if not diffs:
         return

@@ -53,7 +53,8 @@ from ustar.data.generation.validate import validate_spec
 def _conf_dir() -> Path:
     """The configs: a source checkout's ``conf/`` beside the ``ustar/`` imported (so a git
     worktree uses its own), else the installed package's ``ustar.conf`` (``pip install .``
-    ships conf/ as package data, pyproject.toml)."""
+    ships conf/ as package data, pyproject.toml).
+    """
     checkout = Path(__file__).resolve().parents[2] / "conf"
     if (checkout / "__init__.py").is_file():
         return checkout
@@ -97,7 +98,8 @@ def compose_dataset_config(overrides: Sequence[str] = ()) -> dict[str, Any]:
 
 def to_spec(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
     """Plain resolved dict of a dataset definition (app keys like `root` dropped): what a
-    Hydra app passes to the functions here."""
+    Hydra app passes to the functions here.
+    """
     if isinstance(cfg, DictConfig):
         spec = OmegaConf.to_container(cfg, resolve=True)
     else:
@@ -137,7 +139,8 @@ def _hydra_value(v: Any) -> str:
 @functools.lru_cache(maxsize=4)
 def _default_spec_json(stamp: tuple[float, ...]) -> str:
     """The default definition as JSON, cached per modification time of the config files
-    (a Hydra compose takes about 0.3 s, and every generate_dataset call needs it)."""
+    (a Hydra compose takes about 0.3 s, and every generate_dataset call needs it).
+    """
     return json.dumps(to_spec(compose_dataset_config()))
 
 

@@ -215,7 +215,8 @@ LOGGED: dict[str, InputModes] = {"px4": InputModes("observed", "estimated")}
 @dataclass(frozen=True)
 class EvaluationInputs:
     """The modes of one evaluation: `modes` as asked, `applied` the transform of the stored
-    columns (a logged estimate is used as is), `trained` the run's own modes."""
+    columns (a logged estimate is used as is), `trained` the run's own modes.
+    """
 
     modes: InputModes
     applied: InputModes

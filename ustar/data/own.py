@@ -190,7 +190,8 @@ def split_episodes(ids: Sequence[int], split: dict[str, Any]) -> dict[int, str]:
 def split_folder(source: str | os.PathLike[str], split: dict[str, Any],
                  split_root: str | os.PathLike[str] | None = None) -> Path:
     """Where the split of `source` is written: `split_root`, else
-    ``SOURCE/splits/seed<S>-train<f>-val<f>-test<f>`` (absolute)."""
+    ``SOURCE/splits/seed<S>-train<f>-val<f>-test<f>`` (absolute).
+    """
     if split_root is not None:
         return Path(split_root).expanduser().resolve()
     check_split(split)
@@ -202,7 +203,8 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
                    split: dict[str, Any], folder: str | os.PathLike[str]) -> dict[str, Any]:
     """The manifest of the split of `source`'s `subsets`, to be written in `folder`: the
     source's episode entries with their checksums, each under its role and with its file
-    named relative to `folder`."""
+    named relative to `folder`.
+    """
     source, folder = Path(source).resolve(), Path(folder).resolve()
     manifest = read_manifest(source)
     if manifest.get("kind") == "split":
@@ -233,7 +235,8 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
 def check_source(source: str | os.PathLike[str], subsets: Sequence[str],
                  split: dict[str, Any] | None, make: str | None = None) -> None:
     """Refuse, before any work, a missing source folder (naming how it is made), subsets it
-    lacks, or too few episodes for `split` (None: the folder's own train/val/test)."""
+    lacks, or too few episodes for `split` (None: the folder's own train/val/test).
+    """
     source = Path(source)
     if not (source / MANIFEST).is_file():
         how = f"; make it first: {make}" if make else ""

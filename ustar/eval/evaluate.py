@@ -162,7 +162,8 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
 
     `calibration` (fitted on val, `ustar.eval.calibration`) adds the calibrated one-step
     uncertainty keys (``..._cal``). `inputs`: what the one-step windows and the rollouts'
-    warm starts and wind hold (None: clean states, true wind); `seed` the dataset's."""
+    warm starts and wind hold (None: clean states, true wind); `seed` the dataset's.
+    """
     net.eval()
     norm = net.norm.statistics()
     state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
@@ -209,7 +210,8 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
                       ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
     """Deterministic multi-start rollouts (``evaluation.multi_start``): the subset's
     ``<name>/ms_...`` metrics and per-episode rows (`ustar.eval.multistart`); none when
-    disabled or no episode holds a start."""
+    disabled or no episode holds a start.
+    """
     ms = settings.get("multi_start") or {}
     if not ms.get("enabled", False):
         return {}, {}
@@ -227,7 +229,8 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
 def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.ndarray]],
                   state_std: np.ndarray, unc: dict[str, Any]) -> None:
     """Each episode's raw one-step PICP at every ``picp_coverages`` level (``picp<c>``
-    columns of per_episode.csv; pooled over the subset's windows they give ``picp<c>``)."""
+    columns of per_episode.csv; pooled over the subset's windows they give ``picp<c>``).
+    """
     for i, r in enumerate(results):
         err = torch.from_numpy(split["err"][i] / state_std)
         std = torch.from_numpy(split["std"][i] / state_std)
@@ -243,7 +246,8 @@ def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
                                 dict[str, dict[str, np.ndarray]] | None]:
     """One-step metrics of every window (z-scored and grouped RMSE, uncertainty), the
     reliability curve (nominal, observed) of probabilistic models, and their per-group
-    curves raw and calibrated (`group_uncertainty`)."""
+    curves raw and calibrated (`group_uncertainty`).
+    """
     m: dict[str, float] = {}
     levels = nominal_levels(**unc["calibration_levels"])
     metrics = regression_metrics(p, "std" in pred, picp_coverages=unc["picp_coverages"],
@@ -329,7 +333,8 @@ def _split_by_episode(pred: dict[str, np.ndarray], episodes: Sequence[Episode],
 def derivative_metrics(means: Sequence[np.ndarray], targets: Sequence[np.ndarray], dt: float,
                        p: str) -> dict[str, float]:
     """Derivative consistency: FD of each episode's one-step sequence vs FD of the clean one,
-    RMSE per physical group."""
+    RMSE per physical group.
+    """
     d_err = np.concatenate([state_derivatives(mean, dt) - state_derivatives(truth, dt)
                             for mean, truth in zip(means, targets)])
     return {f"{p}deriv_rmse_{g.split('_')[0]}": float(_nan_rmse(d_err[:, list(idx)]))
@@ -375,7 +380,8 @@ def maneuver_rows(name: str, ep: Episode, roll: np.ndarray, history: int,
                   state_std: np.ndarray, dt: float, mcfg: dict[str, Any]
                   ) -> tuple[np.ndarray, list[tuple[int, int]], list[dict[str, Any]]]:
     """The episode's maneuver score, its high-maneuver segments and one row per segment
-    with the rollout's fast-state RMSE there."""
+    with the rollout's fast-state RMSE there.
+    """
     fast = [STATE_NAMES.index(s) for s in mcfg["fast_states"]]
     score = maneuver_score(ep.states, dt, rate_scale_radps=mcfg["rate_scale_radps"],
                            accel_scale_mps2=mcfg["accel_scale_mps2"],
@@ -502,7 +508,8 @@ def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
          settings: dict[str, Any], inputs: InputModes | None = None,
          seed: int = 0) -> dict[str, Any]:
     """Parameter count, one-step latency per batch size, rollout time per step (median),
-    on windows holding `inputs` (None: clean states, true wind)."""
+    on windows holding `inputs` (None: clean states, true wind).
+    """
     net.eval()
     data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed)
     reps, warm = int(settings["repeats"]), int(settings["warmup"])

@@ -48,7 +48,8 @@ def diverged_mask(pred: np.ndarray, truth: np.ndarray, limits: dict[str, float])
 @dataclass(frozen=True)
 class Start:
     """One rollout start: episode `episode` (index into the subset's list), first predicted
-    sample `index`, and the number of predicted `steps`."""
+    sample `index`, and the number of predicted `steps`.
+    """
 
     episode: int
     index: int
@@ -58,7 +59,8 @@ class Start:
 def rollout_starts(episodes: Sequence[Episode], history: int, every: int,
                    steps: int) -> list[Start]:
     """Starts every `every` samples from the first warm start on, each rolled `steps` steps
-    (an episode shorter than H + steps gets one start, rolled to its end)."""
+    (an episode shorter than H + steps gets one start, rolled to its end).
+    """
     if every < 1 or steps < 1:
         raise ValueError(f"rollout starts need every >= 1 and steps >= 1, got {every}, {steps}")
     out = []
@@ -132,7 +134,8 @@ def deterministic_rollouts(net: Predictor, episodes: Sequence[Episode], starts: 
                            device: torch.device) -> tuple[np.ndarray, np.ndarray]:
     """The mean rollout from every start, NaN after divergence, and the truth (B, n, 12).
 
-    Starts of equal length go through the model `batch_starts` at a time."""
+    Starts of equal length go through the model `batch_starts` at a time.
+    """
     n_max = max(s.steps for s in starts)
     pred = np.full((len(starts), n_max, len(STATE_NAMES)), np.nan)
     truth = pred.copy()
@@ -156,7 +159,8 @@ def nan_rmse(err: np.ndarray, axis: Any = None) -> np.ndarray:
 @dataclass
 class Curves:
     """Per-step curves of trajectories (n_max,): instantaneous all-state RMSE `inst`, RMSE
-    over [0, t] `cum`, per-axis position RMSE `pos` [m] and trajectories scored `alive`."""
+    over [0, t] `cum`, per-axis position RMSE `pos` [m] and trajectories scored `alive`.
+    """
 
     inst: np.ndarray
     cum: np.ndarray
@@ -173,7 +177,8 @@ def _padded(arrays: Sequence[np.ndarray]) -> np.ndarray:
 
 def horizon_curves(z_err: Sequence[np.ndarray], pos_err: Sequence[np.ndarray]) -> Curves:
     """The per-step curves of trajectories' normalised errors (T_i, 12) and position errors
-    (T_i, 3) [m]; each step pools the trajectories that reach it, NaN (diverged) ignored."""
+    (T_i, 3) [m]; each step pools the trajectories that reach it, NaN (diverged) ignored.
+    """
     zr = _padded(z_err)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps
@@ -188,7 +193,8 @@ def horizon_curves(z_err: Sequence[np.ndarray], pos_err: Sequence[np.ndarray]) -
 def position_norms(pos_err: Sequence[np.ndarray]) -> tuple[float, float]:
     """Euclidean position error [m]: its RMS over every scored sample, and the mean over
     trajectories of each trajectory's maximum (sqrt(3) x the per-axis RMS for isotropic
-    errors). NaN (diverged) samples are left out; a trajectory with none left, too."""
+    errors). NaN (diverged) samples are left out; a trajectory with none left, too.
+    """
     dist = [np.linalg.norm(p, axis=1) for p in pos_err]
     flat = np.concatenate(dist)
     peaks = [float(np.nanmax(d)) for d in dist if np.isfinite(d).any()]
@@ -228,7 +234,8 @@ def multistart_metrics(p: str, pred: np.ndarray, truth: np.ndarray, starts: Sequ
     """Metrics of multi-start rollouts (B, n, 12) (NaN after divergence), keys
     ``<p>ms_<trajectory_metrics key>`` (counts ``ms_rollout_starts@<h>s``) plus
     ``ms_starts`` and ``ms_diverged_starts``, and the same per episode index (pooled over
-    that episode's starts; keys without `p`, for per_episode.csv)."""
+    that episode's starts; keys without `p`, for per_episode.csv).
+    """
     def errors(js: Sequence[int]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         z, pos = [], []
         for j in js:

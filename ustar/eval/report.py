@@ -38,7 +38,8 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
                   settings: dict[str, Any], out: Path,
                   rollouts: RolloutUncertainty | None = None) -> list[Path]:
     """The per-run figures of SPEC §4.1 that apply to this model and these subsets (and
-    the rollout-uncertainty figures 15-16 when `rollouts` were sampled)."""
+    the rollout-uncertainty figures 15-16 when `rollouts` were sampled).
+    """
     fig_cfg = settings["figures"]
     shown = [STATE_NAMES.index(s) for s in fig_cfg["states_shown"]]
     names = [STATE_NAMES[i] for i in shown]
@@ -309,7 +310,8 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
 def rollout_uncertainty_lines(metrics: dict[str, Any], subsets: Sequence[str],
                               label: dict[str, str], digits: int) -> list[str]:
     """Table 8's rollout half: per group, rollout PICP and MPIW per horizon, raw / calibrated
-    in each cell (nothing when the rollouts were not sampled)."""
+    in each cell (nothing when the rollouts were not sampled).
+    """
     found = [k for k in metrics if k.startswith(f"{subsets[0]}/rollout_picp") and "_cal" not in
              k and k.endswith("/dynamic")]
     if not found:

@@ -99,7 +99,8 @@ def _empty(starts: list[Start]) -> Moments:
 
 def subset_generator(seed: int, subset: str, device: torch.device) -> torch.Generator:
     """The generator of one subset's draws, from (seed, subset name): the same draws
-    whichever other subsets are evaluated, and in whatever order."""
+    whichever other subsets are evaluated, and in whatever order.
+    """
     words = np.random.SeedSequence([int(seed), *subset.encode()]).generate_state(2)
     g = torch.Generator(device=device)
     g.manual_seed(int(words[0]) << 32 | int(words[1]))
@@ -238,7 +239,8 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
 
 def _conformal(ratio: np.ndarray, coverage: float) -> float | None:
     """The ceil((n+1) c)-th smallest ratio (split-conformal); None if n is too small for
-    that rank or the value is infinite."""
+    that rank or the value is infinite.
+    """
     n = ratio.size
     rank = math.ceil((n + 1) * coverage)
     if n == 0 or rank > n:
@@ -276,7 +278,8 @@ def scale_table(fit: Mapping[str, Any], horizons_s: Sequence[float],
 
 def scale_at(table: np.ndarray, horizons_s: Sequence[float], t_s: np.ndarray) -> np.ndarray:
     """The scale at rollout times `t_s` (K,), linear in horizon between the fitted ones and
-    constant outside them -> (K, 12)."""
+    constant outside them -> (K, 12).
+    """
     h = np.asarray(horizons_s, dtype=np.float64)
     return np.stack([np.interp(t_s, h, table[:, i]) for i in range(table.shape[1])], axis=1)
 
@@ -446,7 +449,8 @@ FAN_STATES = ("u", "w", "q")
 def write_rollout_figures(ru: RolloutUncertainty, settings: Mapping[str, Any], out: Path,
                           dt: float, source: str = "trajectory sampling") -> list[Path]:
     """Fig. 15, the fan chart of the first start of the ID and wind-OOD episodes of the
-    figures (calibrated bands where a fit exists), and Fig. 16, coverage against horizon."""
+    figures (calibrated bands where a fit exists), and Fig. 16, coverage against horizon.
+    """
     from ustar.eval import figures
 
     r, fig_cfg = settings["rollout_uncertainty"], settings["figures"]

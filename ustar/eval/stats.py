@@ -194,7 +194,8 @@ def spearman(x: Sequence[float] | np.ndarray,
 @dataclass(frozen=True)
 class BootstrapSummary:
     """A statistic over test episodes, its percentile bootstrap interval, and what it rests
-    on: `episodes` resampled (those with a value in every run) `resamples` times."""
+    on: `episodes` resampled (those with a value in every run) `resamples` times.
+    """
 
     episodes: int
     estimate: float
@@ -207,7 +208,8 @@ class BootstrapSummary:
 def episode_statistic(metric: str) -> str:
     """How per-episode values of `metric` pool into the subset's value: "rms" for root-mean-
     square errors (``..rmse..``, ``.._rms_..``, ``rollout_err@..``: the root of the mean of
-    squares), else "mean" (coverage, per-episode maxima)."""
+    squares), else "mean" (coverage, per-episode maxima).
+    """
     name = metric.rsplit("/", 1)[-1]
     return "rms" if ("rmse" in name or "_rms_" in name or "err@" in name) else "mean"
 
@@ -221,7 +223,8 @@ def bootstrap_indices(n: int, resamples: int, seed: int) -> np.ndarray:
 
 def _pooled(values: np.ndarray, idx: np.ndarray | None, kind: str) -> np.ndarray:
     """The statistic of (seeds, episodes) values on resamples `idx` (B, n) (None: the sample
-    itself), averaged over seeds: (B,) or ()."""
+    itself), averaged over seeds: (B,) or ().
+    """
     x = values if idx is None else values[:, idx]  # (S, n) or (S, B, n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a resample of NaN episodes only
@@ -271,7 +274,8 @@ def paired_bootstrap(values: Sequence[Sequence[float]] | np.ndarray,
                      confidence: float = 0.95, resamples: int = 2000,
                      seed: int = 0) -> BootstrapSummary:
     """Paired bootstrap of ``statistic(values) - statistic(reference)`` on the same resampled
-    episodes (both (n,) or (seeds, n), episodes in the same order)."""
+    episodes (both (n,) or (seeds, n), episodes in the same order).
+    """
     a, b = _as_seeds(values), _as_seeds(reference)
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"a paired bootstrap needs the same episodes, got {a.shape[1]} and "

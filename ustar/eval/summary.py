@@ -243,7 +243,8 @@ def _horizons(keys: Sequence[str], prefix: str) -> list[str]:
 def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
                  n_runs: Mapping[str, int]) -> list[str]:
     """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per
-    variant; columns (name, header)."""
+    variant; columns (name, header).
+    """
     extra, fixed = res["extra"], set(res["fixed"])
     names = [(k, h) for k, h in names if f"{TABLE_SUBSET}/{k}" in extra]
     if not names:

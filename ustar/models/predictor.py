@@ -199,7 +199,8 @@ class NextStatePredictor(nn.Module):
     @property
     def stateful(self) -> bool:
         """Whether rollouts advance the encoder's state (`begin`/`advance`) instead of
-        re-encoding a sliding window (``model/encoder=gru_stateful``)."""
+        re-encoding a sliding window (``model/encoder=gru_stateful``).
+        """
         return bool(getattr(self.encoder, "stateful", False))
 
     def begin(self, states: Tensor, controls: Tensor, wind: Tensor
@@ -220,7 +221,8 @@ class NextStatePredictor(nn.Module):
     def advance(self, stream: StreamState, x: Tensor, c: Tensor, w: Tensor
                 ) -> tuple[Prediction, StreamState]:
         """Append one sample (state x (B, 12), its controls c (B, 4) and wind w (B, 3)) and
-        predict the next state: one GRU step, no re-encoding."""
+        predict the next state: one GRU step, no re-encoding.
+        """
         assert isinstance(self.encoder, GRUEncoder)
         f = self.features(x[:, None], c[:, None], w[:, None], stream.reference)[:, 0]
         feats, hidden = self.encoder.advance(f, stream.hidden)

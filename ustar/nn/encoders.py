@@ -41,7 +41,8 @@ class GRUEncoder(nn.Module):
 
     def begin(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Encode a whole sequence once. Shapes: x (B, H, F) -> feature (B, hidden), hidden
-        state (layers, B, hidden)."""
+        state (layers, B, hidden).
+        """
         _, h = self.gru(x)
         return h[-1], h
 
@@ -173,7 +174,8 @@ ENCODER_TARGETS: tuple[str, ...] = tuple(f"{c.__module__}.{c.__qualname__}"
 
 def check_stateful(spec: dict[str, object]) -> str | None:
     """Why an encoder spec asking for ``stateful: true`` cannot have it, or None if it can
-    (or does not ask). Only encoders with ``can_be_stateful`` step one sample at a time."""
+    (or does not ask). Only encoders with ``can_be_stateful`` step one sample at a time.
+    """
     if not spec.get("stateful"):
         return None
     cls = {t: c for t, c in zip(ENCODER_TARGETS, ENCODERS.values())}.get(str(spec.get("_target_")))
@@ -188,7 +190,8 @@ def check_stateful(spec: dict[str, object]) -> str | None:
 
 def encoder_spec(spec: dict[str, object]) -> dict[str, object]:
     """An encoder spec with its ``_target_``. Specs saved before encoders were built by
-    ``_target_`` name them instead (``{name: gru, hidden: 128}``), and still load."""
+    ``_target_`` name them instead (``{name: gru, hidden: 128}``), and still load.
+    """
     if "_target_" in spec or "name" not in spec:
         return dict(spec)
     out = {k: v for k, v in spec.items() if k != "name"}

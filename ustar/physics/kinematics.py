@@ -62,7 +62,8 @@ def _gather_plan(which: tuple[str, ...], x: Tensor) -> tuple[Tensor, Tensor]:
     """Basis positions (factor 3, term 2, entry 9 n) and second-term signs for `which`.
 
     Cached per device and dtype, and apart for inference mode (whose tensors autograd
-    refuses)."""
+    refuses).
+    """
     key = (which, x.device, x.dtype, torch.is_inference_mode_enabled())
     plan = _GATHER_CACHE.get(key)
     if plan is None:

@@ -190,7 +190,8 @@ def find_logs(inputs: str | Sequence[str]) -> list[tuple[str, Path]]:
 
 def _check_root(root: Path, overwrite: bool) -> None:
     """Refuse a `root` we could damage: a file, a non-empty folder that is not a PX4
-    conversion of ours, or one of ours (without `overwrite`) or holding files of others."""
+    conversion of ours, or one of ours (without `overwrite`) or holding files of others.
+    """
     if root.exists() and not root.is_dir():
         raise ConversionError(f"root={root} is a file; give a new or empty folder")
     if not root.is_dir() or not any(root.iterdir()):

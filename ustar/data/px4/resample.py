@@ -37,7 +37,8 @@ class Series:
 
 def clean_series(data: Mapping[str, np.ndarray], prefer_sample: bool) -> Series:
     """Time base from ``timestamp_sample`` (where non-zero) or ``timestamp``; drop rows with
-    no time, duplicates and rows that go back in time, counting each."""
+    no time, duplicates and rows that go back in time, counting each.
+    """
     stamp = np.asarray(data["timestamp"]).astype(np.int64)
     t = stamp.copy()
     counts = {"rows": int(t.shape[0]), "zero_timestamp_sample": 0}
@@ -59,7 +60,8 @@ def clean_series(data: Mapping[str, np.ndarray], prefer_sample: bool) -> Series:
 
 def common_grid(clocks: Sequence[np.ndarray], rate_hz: float) -> np.ndarray | None:
     """Ticks (int64 us) on the absolute ``1/rate_hz`` lattice within the span every clock
-    covers, or None if the clocks do not overlap."""
+    covers, or None if the clocks do not overlap.
+    """
     step = round(1e6 / rate_hz)
     lo = max(int(t[0]) for t in clocks)
     hi = min(int(t[-1]) for t in clocks)
@@ -88,7 +90,8 @@ class Resampled:
 
     def interp_quaternion(self, q: np.ndarray) -> np.ndarray:
         """Unit quaternions (N, 4) at the grid: the neighbours put in one hemisphere,
-        interpolated linearly and normalised."""
+        interpolated linearly and normalised.
+        """
         qa, qb = q[self.j], q[self.next(q.shape[0])]
         qb = np.where((np.sum(qa * qb, 1) < 0)[:, None], -qb, qb)  # same hemisphere
         q_g = (1 - self.alpha[:, None]) * qa + self.alpha[:, None] * qb
