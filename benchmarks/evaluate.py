@@ -96,9 +96,10 @@ def main() -> None:
 
 
 def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
-    """Milliseconds per rollout step of a GRU net's two paths over the same weights: the
-    window encoder (re-encodes H samples per step) and the stateful one (one GRU step per
-    step, model/encoder=gru_stateful), timed in turn; {} for other encoders.
+    """Milliseconds per rollout step of a GRU net's window and stateful paths over the same weights.
+
+    The window encoder re-encodes H samples per step; the stateful one takes one GRU step per
+    step (model/encoder=gru_stateful). The two are timed in turn; {} for other encoders.
     """
     if not isinstance(net.encoder, GRUEncoder):
         return {}
@@ -117,9 +118,10 @@ def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
 
 def sampling_costs(net, states, controls, wind, steps: int, batch: int, repeats: int = 3
                    ) -> dict[int, tuple[float, float]]:
-    """Per N: (deterministic us per sample-step, sampled us per particle-step), both at
-    `batch` rows in total (the episodes repeated to fill them). The two are timed in turn,
-    `repeats` times after one warm-up pair, so load on a shared machine hits both alike.
+    """Per N: (deterministic us per sample-step, sampled us per particle-step).
+
+    Both at `batch` rows in total (the episodes repeated to fill them). The two are timed in
+    turn, `repeats` times after one warm-up pair, so load on a shared machine hits both alike.
     """
     out = {}
     for n in (1, 8, 32):

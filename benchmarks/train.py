@@ -1,5 +1,6 @@
-"""Training throughput: window against stateful encoder, Lightning against plain, and
-full-protocol estimates from measured per-stage epoch times.
+"""Training throughput: window vs stateful encoder, Lightning vs plain, full-protocol estimates.
+
+The full-protocol estimates come from measured per-stage epoch times.
 
 1. Time per optimiser step of E5 (window GRU encoder) and E5s (stateful GRU encoder,
    model/encoder=gru_stateful) at rollout horizons 1, 3, 8, 50 and 250 (batch 256; the
@@ -125,9 +126,10 @@ def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> tuple[
 
 def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], steps: int,
                   long_steps: int) -> dict[int, dict[str, float]]:
-    """Seconds per optimiser step of E5 and E5s at each horizon (rollout loss; one-step mse
-    at horizon 1). Horizons >= 50 take `long_steps` steps and no warm-up step (the shorter
-    horizons have warmed allocator and threads).
+    """Seconds per optimiser step of E5 and E5s at each horizon.
+
+    Rollout loss; one-step mse at horizon 1. Horizons >= 50 take `long_steps` steps and no
+    warm-up step (the shorter horizons have warmed allocator and threads).
     """
     out: dict[int, dict[str, float]] = {}
     for horizon in horizons:
@@ -161,8 +163,10 @@ def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: in
 
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
                   batch_size: int, full: dict) -> float:
-    """Seconds of a budget=full training run of `experiment`: per stage, measured seconds per
-    training step x full training batches per epoch + the validation pass, x epochs.
+    """Seconds of a budget=full training run of `experiment`, estimated from measured step times.
+
+    Per stage: measured seconds per training step x full training batches per epoch + the
+    validation pass, x epochs.
     """
     cfg = compose_experiment(experiment)
     stages = [dict(s) for s in cfg.schedule.stages]

@@ -61,8 +61,9 @@ def compose_train(*overrides: str) -> DictConfig:
 def _composer(root: Path, tmp_path: Path,
               generator: Sequence[str] = ("data.generator=from_manifest",),
               ) -> Callable[..., DictConfig]:
-    """compose(*overrides): the training config on the dataset in `root`, smoke budget,
-    with the `generator` overrides (default: the folder's own generator config, resolved as
+    """compose(*overrides): the training config on the dataset in `root`, smoke budget.
+
+    With the `generator` overrides (default: the folder's own generator config, resolved as
     train.py resolves it first, so that the model's dt and the episode length are known).
     """
     from ustar.cli.train import check_dataset_config

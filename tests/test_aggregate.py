@@ -1,5 +1,6 @@
-"""Seed aggregation (SPEC §4 "Seeds"): a fake multirun with known numbers, checked
-against scipy.stats directly.
+"""Seed aggregation (SPEC §4 "Seeds"): a fake multirun with known numbers.
+
+The numbers are checked against scipy.stats directly.
 """
 
 from __future__ import annotations
@@ -369,8 +370,10 @@ def write_per_episode(folder: Path, columns: dict[str, list[float]]) -> None:
 
 
 def test_single_e1_run_and_repeated_e5_show_e1_in_every_table(tmp_path: Path) -> None:
-    """Issue 15 §1: the untrained prior is a row of every comparison; E1 is deterministic,
-    so its one run pairs with every E5 seed; the episode bootstrap sits beside the seeds.
+    """Issue 15 §1: the untrained prior is a row of every comparison.
+
+    E1 is deterministic, so its one run pairs with every E5 seed; the episode bootstrap sits
+    beside the seeds.
     """
     rng = np.random.default_rng(3)
     e1_ep = rng.uniform(1.0, 2.0, 12)

@@ -61,8 +61,9 @@ class Case:
 
 
 def snapshot(path: Path) -> dict[str, str]:
-    """The SHA-256 of every file below `path` (or of `path` itself); empty if there is none
-    (a folder left holding only empty folders counts as absent).
+    """The SHA-256 of every file below `path` (or of `path` itself); empty if there is none.
+
+    A folder left holding only empty folders counts as absent.
     """
     if not path.exists():
         return {}

@@ -1,5 +1,7 @@
-"""Episode-level bootstrap (issue 15 §2): intervals against a plain numpy reference and
-scipy's percentile bootstrap, pairing, seeding and NaN episodes.
+"""Episode-level bootstrap (issue 15 §2).
+
+Intervals against a plain numpy reference and scipy's percentile bootstrap, pairing, seeding
+and NaN episodes.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""The ecosystem's conventions (issue #12 §4): loggers, val/ tags, the sweep objective, stage
-log lines, path arguments that Hydra cannot parse, run folders that work from anywhere.
+"""The ecosystem's conventions (issue #12 §4).
+
+Loggers, val/ tags, the sweep objective, stage log lines, path arguments that Hydra cannot
+parse, run folders that work from anywhere.
 """
 
 from __future__ import annotations
@@ -74,9 +76,10 @@ def test_the_objective_is_a_validation_score(cfg, monkeypatch) -> None:
 
 
 def test_training_logs_val_under_val_stages_and_a_summary(cfg, caplog) -> None:
-    """One E2 smoke run with TensorBoard and CSV loggers: val/ and test/ scalars each logged
-    by their own pass, the hyperparameters with the headline metrics (HPARAMS), a log line
-    per stage naming what trains, and a closing summary.
+    """One E2 smoke run with TensorBoard and CSV loggers.
+
+    val/ and test/ scalars each logged by their own pass, the hyperparameters with the headline
+    metrics (HPARAMS), a log line per stage naming what trains, and a closing summary.
     """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     from tensorboard.plugins.hparams.plugin_data_pb2 import HParamsPluginData
@@ -117,8 +120,9 @@ def test_training_logs_val_under_val_stages_and_a_summary(cfg, caplog) -> None:
 
 @pytest.fixture(scope="module")
 def job_run(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(run folder, dataset): E1 trained with a relative data.root into a folder named like
-    a multirun job (its '=' and ',' quoted for Hydra's hydra.run.dir).
+    """(run folder, dataset): E1 trained with a relative data.root into a multirun-like folder.
+
+    The folder is named like a multirun job (its '=' and ',' quoted for Hydra's hydra.run.dir).
     """
     base = tmp_path_factory.mktemp("job")
     here = base / "here"
@@ -143,8 +147,9 @@ def eval_from_elsewhere(job: Path, *args: str) -> subprocess.CompletedProcess[st
 
 
 def test_run_folder_stores_an_absolute_root_and_names_a_missing_dataset(job_run) -> None:
-    """config.yaml holds the absolute root; the job folder's name reaches eval.py as one
-    path, and a dataset moved away gets one line naming where it was expected.
+    """config.yaml holds the absolute root; the job folder's name reaches eval.py as one path.
+
+    A dataset moved away gets one line naming where it was expected.
     """
     job, data = job_run
     stored = yaml.safe_load((job / "config.yaml").read_text())["data"]["root"]

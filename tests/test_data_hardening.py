@@ -1,5 +1,7 @@
-"""Data hardening (issue #10): non-finite values, the dataset/config comparison, from_manifest,
-damaged manifests, repair hints of moved folders, orphan temporary files and file modes.
+"""Data hardening (issue #10).
+
+Non-finite values, the dataset/config comparison, from_manifest, damaged manifests, repair
+hints of moved folders, orphan temporary files and file modes.
 
 Every test runs on a copy of the synthetic tiny dataset (no simulator); each fails on the
 code before issue #10.
@@ -49,8 +51,9 @@ ROW = 62
 
 def rewrite_episode(tiny_root: Path, dest: Path, change: Callable[[Episode], None],
                     file: str = TARGET) -> Path:
-    """A copy of the tiny dataset whose episode `file` is changed by `change(episode)` and
-    re-checksummed, so that only the contents can tell (as in the issue's report).
+    """A copy of the tiny dataset whose episode `file` is changed by `change(episode)`.
+
+    The file is re-checksummed, so that only the contents can tell (as in the issue's report).
     """
     shutil.copytree(tiny_root, dest)
     manifest = json.loads((dest / MANIFEST).read_text())
@@ -202,8 +205,9 @@ def test_from_manifest_needs_an_existing_folder_named_explicitly(tmp_path: Path)
 
 # -- damaged manifests, moved folders, interrupted runs, file modes --------------------------
 def default_manifest_copy(tiny_root: Path, dest: Path) -> dict:
-    """A copy of the tiny dataset whose manifest records the default generator config, so
-    that ``python -m ustar.data.generate root=dest`` compares equal and reads on.
+    """A copy of the tiny dataset whose manifest records the default generator config.
+
+    So that ``python -m ustar.data.generate root=dest`` compares equal and reads on.
     """
     from ustar.data.generate import compose_dataset_config
 

@@ -1,5 +1,6 @@
-"""Episode ids and random streams when a subset's count is raised (issue 15 §2, a larger
-evaluation set): the other episodes keep their ids, streams and bytes.
+"""Episode ids and random streams when a subset's count is raised.
+
+Issue 15 §2, a larger evaluation set: the other episodes keep their ids, streams and bytes.
 """
 
 from __future__ import annotations

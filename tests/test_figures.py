@@ -1,5 +1,6 @@
-"""Every SPEC §4.1 figure function writes a valid, non-blank PNG and returns its Figure,
-with no empty panel and every numeric axis labelled with its unit.
+"""Every SPEC §4.1 figure function writes a valid, non-blank PNG and returns its Figure.
+
+With no empty panel and every numeric axis labelled with its unit.
 """
 
 from __future__ import annotations

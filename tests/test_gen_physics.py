@@ -209,8 +209,10 @@ def chain_of(spec: dict, channel: str, sign: float) -> actuators.SurfaceChain:
 
 
 def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -> dict:
-    """Per surface (and the effective aileron): error vs the ideal surface [deg], the
-    settled mask, the last-10-s mask, and the chain model's error vs JSBSim [rad].
+    """Per surface (and the effective aileron): errors and masks of the actuator chain.
+
+    The error vs the ideal surface [deg], the settled mask, the last-10-s mask, and the chain
+    model's error vs JSBSim [rad].
     """
     cols, params = sim.simulate_episode(spec, episode_id, overrides,
                                         extra_reads=tuple(s for _, _, s in SURFACES))
@@ -236,8 +238,10 @@ def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -
 
 
 def settled_mask(chain: actuators.SurfaceChain, cmd: np.ndarray, x0: float) -> np.ndarray:
-    """False for SETTLE_STEPS after each reversal of the ideal surface and after each step
-    where the ideal itself moves at the rate limit (the surface cannot add the band).
+    """False for SETTLE_STEPS after each reversal or rate-limited move of the ideal surface.
+
+    That is, after each reversal of the ideal surface and after each step where the ideal
+    itself moves at the rate limit (the surface cannot add the band).
     """
     ideal = chain.ideal(chain.control(cmd), x0)
     s = actuators.motion_direction(ideal, x0)

@@ -50,8 +50,9 @@ def settings() -> dict:
 
 def with_obs(ep: Episode, offset: np.ndarray | float = 0.0, noise: float = 0.0,
              dropped: tuple[int, ...] = ()) -> Episode:
-    """A copy of `ep` whose obs_* columns are state + offset (+ seeded noise), with
-    obs_available 0 at `dropped`.
+    """A copy of `ep` whose obs_* columns are state + offset (+ seeded noise).
+
+    With obs_available 0 at `dropped`.
     """
     out = copy.deepcopy(ep)
     obs = ep.states + offset + noise * np.random.default_rng(ep.id).standard_normal(

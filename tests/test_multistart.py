@@ -1,5 +1,7 @@
-"""Multi-start rollouts (issue 15 §2): the starts grid, zero error for an oracle, pooling
-over starts, the per-episode rows and the Euclidean position keys.
+"""Multi-start rollouts (issue 15 §2).
+
+The starts grid, zero error for an oracle, pooling over starts, the per-episode rows and the
+Euclidean position keys.
 """
 
 from __future__ import annotations
@@ -59,8 +61,9 @@ def test_disabled_multi_start_adds_no_keys(episodes, settings) -> None:  # noqa:
 
 
 def test_pooling_over_starts_and_divergence() -> None:
-    """Known errors: start 0 off by 1 std in u at every step, start 1 exact, start 2
-    diverged after 2 steps. The instantaneous error pools the starts alive at h.
+    """Known errors: start 0 off by 1 std in u at every step, start 1 exact, start 2 diverged.
+
+    Start 2 diverges after 2 steps. The instantaneous error pools the starts alive at h.
     """
     std = np.ones(12)
     truth = np.zeros((3, 4, 12))

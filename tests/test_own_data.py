@@ -1,5 +1,7 @@
-"""Training on your own flights (issue #12 §5): PX4 conversions and `from_frames` datasets,
-split by episode into train/val/test, trained end to end and evaluated.
+"""Training on your own flights (issue #12 §5).
+
+PX4 conversions and `from_frames` datasets, split by episode into train/val/test, trained end
+to end and evaluated.
 """
 
 from __future__ import annotations

@@ -29,8 +29,9 @@ SCRIPTS = ("ustar-train", "ustar-eval", "ustar-generate", "ustar-verify", "ustar
 
 
 def test_every_package_is_in_the_wheel_list() -> None:
-    """pyproject's explicit package list names every folder of ustar/ with an __init__.py
-    (find cannot add the mapped ustar.conf, so the list is kept by hand).
+    """The explicit package list of pyproject.toml names every folder of ustar/ with an __init__.py.
+
+    find cannot add the mapped ustar.conf, so the list is kept by hand.
     """
     tomllib = pytest.importorskip("tomllib")
     tool = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]

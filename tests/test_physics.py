@@ -643,8 +643,10 @@ def _cfg_plain(**overrides: object) -> dict:
 
 
 def _wide_batch(n: int, dtype: torch.dtype, seed: int = 0) -> tuple[torch.Tensor, ...]:
-    """States, commands and wind well beyond the data's envelope: big angles and rates,
-    commands past their clips (|c| up to 1.2, throttle -0.2..1.2), 3 m/s wind.
+    """States, commands and wind well beyond the data's envelope.
+
+    Big angles and rates, commands past their clips (|c| up to 1.2, throttle -0.2..1.2), 3 m/s
+    wind.
     """
     gen = torch.Generator().manual_seed(seed)
     base = _t([51.4, 0.0, 0.95, 0, 0, 0, 0, 0.018, 0, 0, 0, 0])

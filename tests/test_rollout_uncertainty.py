@@ -1,5 +1,7 @@
-"""Uncertainty through the rollout: trajectory sampling, interval scores, the val
-calibration, the seed ensemble and their refusals (issue 13, item 3).
+"""Uncertainty through the rollout (issue 13, item 3).
+
+Trajectory sampling, interval scores, the val calibration, the seed ensemble and their
+refusals.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ CPU = torch.device("cpu")
 
 
 class ToyAR:
-    """x' = a x + b tanh(mean of the window) + sigma eps: an AR(1) "net" with a known
-    predictive law, any history length (Predictor signature).
+    """x' = a x + b tanh(mean of the window) + sigma eps: an AR(1) "net" with a known law.
+
+    A known predictive law, any history length (Predictor signature).
     """
 
     def __init__(self, a: float = 0.9, sigma: float = 0.1, b: float = 0.05) -> None:

@@ -1,5 +1,6 @@
-"""The stateful GRU encoder (issue 11, section 1): exactness of the incremental path, the
-rollouts that use it, E5s training and the config error.
+"""The stateful GRU encoder (issue 11, section 1).
+
+Exactness of the incremental path, the rollouts that use it, E5s training and the config error.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from ustar.utils.build import build
 
 @pytest.fixture
 def e5s(cfg, tiny_root: Path) -> tuple[NextStatePredictor, Tensor, Tensor, Tensor]:
-    """An untrained E5s predictor normalised on the tiny data, and up to 3 test episodes' records
-    (states, controls, wind) as float tensors.
+    """An untrained E5s predictor normalised on the tiny data, and up to 3 test episodes' records.
+
+    The records (states, controls, wind) as float tensors.
     """
     c = cfg("experiment=E5s")
     torch.manual_seed(0)
