@@ -62,8 +62,9 @@ class Step(NamedTuple):
 
 
 def _columns(episode: EpisodeLike, extra: Sequence[str] = ()) -> dict[str, np.ndarray]:
-    """The model's input columns (and the `extra` ones) of an episode as float64 arrays of
-    one length.
+    """The model's input columns (and the `extra` ones) of an episode as float64 arrays.
+
+    All of one length.
     """
     if isinstance(episode, pd.DataFrame):
         present = set(map(str, episode.columns))
@@ -223,8 +224,9 @@ class Model:
     def simulate(self, episode: EpisodeLike, start: int, steps: int, samples: int = 0,
                  quantiles: Sequence[float] = (0.05, 0.25, 0.5, 0.75, 0.95), seed: int = 0,
                  calibrated: bool = True) -> pd.DataFrame:
-        """Recursive rollout from the true history ending at row `start`, driven by the
-        episode's controls and wind (SPEC §4: only the states are fed back).
+        """Recursive rollout from the true history ending at row `start`.
+
+        Driven by the episode's controls and wind (SPEC §4: only the states are fed back).
 
         Returns `steps` rows, on the episode's index rows start+1 .. start+steps. The states
         after `start` are not read (they may be NaN); the controls and wind of rows
@@ -287,8 +289,9 @@ class Model:
         return frame
 
     def _rollout_scale(self, steps: int) -> np.ndarray:
-        """The rollout calibration's scale of the spread at steps 1..`steps`, (steps, 12);
-        ones without a rollout calibration (and for groups it could not fit).
+        """The rollout calibration's scale of the spread at steps 1..`steps`, (steps, 12).
+
+        Ones without a rollout calibration (and for groups it could not fit).
         """
         from ustar.eval.rollout_uncertainty import scale_at, scale_table
 

@@ -12,6 +12,7 @@ class UserError(ValueError):
 
 
 class ConfigError(UserError):
-    """A config that cannot run (a value out of range, keys that contradict each other);
-    raised before any data or training work.
+    """A config that cannot run (a value out of range, keys that contradict each other).
+
+    Raised before any data or training work.
     """

@@ -75,8 +75,9 @@ class StageSchedule(L.Callback):
         self.announced: int | None = None  # the stage whose start this process logged
 
     def describe(self, index: int, present: Collection[str] = GROUPS) -> str:
-        """One line on stage `index`: its epochs, what trains (of the `present` parameter
-        groups), its losses, horizon and lr.
+        """One line on stage `index`: its epochs, what trains, its losses, horizon and lr.
+
+        What trains is named of the `present` parameter groups.
         """
         stage = self.stages[index]
         first = sum(self.epochs[:index])

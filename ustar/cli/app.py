@@ -27,8 +27,9 @@ HYDRA_DIR = ".hydra"
 
 
 def command() -> str:
-    """How this app was started, for the hints it prints: ``python train.py`` (a script) or
-    ``ustar-train`` (a console script).
+    """How this app was started, for the hints it prints.
+
+    ``python train.py`` (a script) or ``ustar-train`` (a console script).
     """
     prog = Path(sys.argv[0]).name
     return f"python {prog}" if prog.endswith(".py") else prog

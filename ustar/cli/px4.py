@@ -23,8 +23,9 @@ def arguments(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="px4")
 def main(cfg: DictConfig) -> None:
-    """Convert and print one line per log; exit 2 for bad arguments, or when no log gave an
-    episode (`root` is then left as it was).
+    """Convert and print one line per log; exit 2 for bad arguments or when no log gave an episode.
+
+    When no log gave an episode, `root` is left as it was.
     """
     command = "python -m ustar.data.px4 " + " ".join(
         [a for a in sys.argv[1:] if not a.startswith("overwrite=")] + ["overwrite=true"])

@@ -51,8 +51,9 @@ def checkpoint_file(path: str | Path, what: str) -> Path:
 
 
 def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
-    """The checkpoint to start from: a file, a run folder, or (with `required`) a sweep
-    folder holding the `required` variant's run of the same `seed`.
+    """The checkpoint to start from: a file, a run folder, or a sweep folder.
+
+    A sweep folder (with `required`) must hold the `required` variant's run of the same `seed`.
 
     The last form lets a five-seed sweep start each seed from its own parent run:
     ``python train.py -m experiment=E8 seed=42,142 init_from=<the E7 multirun folder>``.
@@ -167,9 +168,11 @@ def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
 
 
 def check_dataset_config(cfg: DictConfig) -> None:
-    """Refuse a dataset folder made with another data.generator config before any work,
-    and replace ``data.generator=from_manifest`` by the config the folder records, so that
-    the checks below and the run's config.yaml see the config of the data trained on.
+    """Refuse a dataset made with another data.generator config; resolve ``from_manifest``.
+
+    Refused before any work. ``data.generator=from_manifest`` is replaced by the config the
+    folder records, so that the checks below and the run's config.yaml see the config of the
+    data trained on.
 
     Own flights (``data=px4``, ``data=own``: a ``data.split`` config) have no generator:
     ``data.root`` becomes the folder of the split of that folder, which the run records
@@ -258,8 +261,9 @@ def validate(cfg: DictConfig) -> Plan:
 
 
 def load_weights(module: DynamicsModule, path: Path, parent: str | None = None) -> None:
-    """Copy a checkpoint's network weights (and its normalisation) into `module`; `parent`
-    names the variant it must come from (``init_required``), for the message.
+    """Copy a checkpoint's network weights (and its normalisation) into `module`.
+
+    `parent` names the variant it must come from (``init_required``), for the message.
     """
     ckpt = runs.read_checkpoint(path, "give init_from= another run or checkpoint")
     hint = f"init_from={path}: its network does not match this experiment's"
@@ -282,8 +286,9 @@ def make_datamodule(cfg: DictConfig, horizon: int) -> FlightDataModule:
 
 
 def physical_cores() -> int:
-    """Physical CPU cores this process may use (hyper-threads counted once; Linux
-    /proc/cpuinfo, else the logical count).
+    """Physical CPU cores this process may use.
+
+    Hyper-threads are counted once; from Linux /proc/cpuinfo, else the logical count.
     """
     import os
 
@@ -300,10 +305,11 @@ def physical_cores() -> int:
 
 
 def thread_count(requested: Any) -> int:
-    """The torch threads of a job: ``torch_threads=N`` if given; else OMP_NUM_THREADS if
-    set; else 1 under a launcher that runs jobs side by side on this machine
-    (``hydra/launcher=joblib``: one thread per job, never oversubscribed); else the
-    physical cores (a SLURM job sees its allocation).
+    """The torch threads of a job.
+
+    ``torch_threads=N`` if given; else OMP_NUM_THREADS if set; else 1 under a launcher that
+    runs jobs side by side on this machine (``hydra/launcher=joblib``: one thread per job,
+    never oversubscribed); else the physical cores (a SLURM job sees its allocation).
     """
     import os
 
@@ -408,9 +414,11 @@ def make_loggers(cfg: DictConfig) -> list[Any]:
 
 
 def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) -> None:
-    """Record the run's hyperparameters (``hparams_keys``) with its headline results
-    (``hparams_metrics``) in every logger, so runs compare side by side (TensorBoard's
-    HPARAMS view), and log a summary of those results.
+    """Record the run's hyperparameters with its headline results in every logger; log a summary.
+
+    The hyperparameters (``hparams_keys``) and headline results (``hparams_metrics``) go to
+    every logger, so runs compare side by side (TensorBoard's HPARAMS view); a summary of those
+    results is logged.
     """
     params = {key: to_plain(OmegaConf.select(cfg, key)) for key in cfg.hparams_keys}
     headline = {k: float(metrics[k]) for k in cfg.hparams_metrics
@@ -432,8 +440,10 @@ PATH_ARGUMENTS = ("ckpt_path", "init_from", "data.root")
 
 
 def train(cfg: DictConfig) -> float:
-    """The Hydra task: `run`, reported by `user_errors`; returns ``optimized_metric`` (a
-    validation score, never a test one) for sweepers such as Optuna.
+    """The Hydra task: `run`, reported by `user_errors`.
+
+    Returns ``optimized_metric`` (a validation score, never a test one) for sweepers such as
+    Optuna.
 
     A config error leaves no run folder behind (Hydra's own files are removed with it).
     """

@@ -88,8 +88,9 @@ class FlightDataModule(L.LightningDataModule):
 
     # -- data on disk ---------------------------------------------------------------------
     def prepare_data(self) -> None:
-        """Refuse a folder made with another generator config; then generate the dataset
-        (only what is missing) unless it is complete.
+        """Refuse a folder made with another generator config, then generate what is missing.
+
+        The dataset is generated (only what is missing) unless it is complete.
         """
         generator = resolve_generator(self.root, self.generator)
         if (self.root / MANIFEST).is_file() and not check_dataset(self.root, checksums=False):
@@ -180,8 +181,10 @@ class FlightDataModule(L.LightningDataModule):
         return state
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        """Reuse a checkpoint's statistics instead of refitting, and continue its shuffle
-        stream in the next `train_dataloader` (checkpoints without one start it afresh).
+        """Reuse a checkpoint's statistics instead of refitting, and continue its shuffle stream.
+
+        The stream continues in the next `train_dataloader` (checkpoints without one start it
+        afresh).
         """
         state = dict(state_dict)
         self._resume_shuffle = state.pop(SHUFFLE_KEY, None)

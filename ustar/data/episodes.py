@@ -315,8 +315,10 @@ ROOT_ARGUMENT = re.compile(r"(?<!\S)root=('(?:[^'\\]|\\.)*'|\S+)")
 
 
 def regenerate_hint(root: str | os.PathLike[str], manifest: dict[str, Any]) -> str:
-    """The command that repairs the dataset folder `root`, as its manifest records it but
-    naming `root` itself (the manifest of a moved or copied folder names where it was made).
+    """The command that repairs the dataset folder `root`, as its manifest records it.
+
+    The command names `root` itself (the manifest of a moved or copied folder names where it
+    was made).
     """
     hint = manifest.get("regenerate")
     if not hint:
@@ -340,8 +342,9 @@ def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
 
 def check_same_config(root: str | os.PathLike[str], manifest: dict[str, Any],
                       config: dict[str, Any]) -> None:
-    """Raise `DatasetError` naming the differing keys unless the folder `root` was made with
-    the generator config `config`, as its manifest records it.
+    """Raise `DatasetError` naming the differing keys unless `root` was made with `config`.
+
+    `config` is a generator config; what `root` was made with is read from its manifest.
     """
     diffs = config_diff(manifest.get("config") or {}, config)
     if not diffs:

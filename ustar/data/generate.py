@@ -51,9 +51,10 @@ from ustar.data.generation.validate import validate_spec
 
 
 def _conf_dir() -> Path:
-    """The configs: a source checkout's ``conf/`` beside the ``ustar/`` imported (so a git
-    worktree uses its own), else the installed package's ``ustar.conf`` (``pip install .``
-    ships conf/ as package data, pyproject.toml).
+    """The configs: a source checkout's ``conf/``, else the installed package's ``ustar.conf``.
+
+    The checkout's ``conf/`` lies beside the ``ustar/`` imported (so a git worktree uses its
+    own); ``pip install .`` ships conf/ as package data (pyproject.toml).
     """
     checkout = Path(__file__).resolve().parents[2] / "conf"
     if (checkout / "__init__.py").is_file():
@@ -70,8 +71,9 @@ MANIFEST_EVERY_S = 1.0
 
 # --------------------------------------------------------------------------- config
 def compose_dataset_config(overrides: Sequence[str] = ()) -> dict[str, Any]:
-    """The dataset definition (conf/generator/c172x.yaml) with Hydra overrides applied, as
-    the plain resolved dict that the functions here take.
+    """The dataset definition (conf/generator/c172x.yaml) with Hydra overrides applied.
+
+    As the plain resolved dict that the functions here take.
 
     Works inside a running Hydra app too: the global Hydra state is set aside and restored.
 
@@ -97,8 +99,9 @@ def compose_dataset_config(overrides: Sequence[str] = ()) -> dict[str, Any]:
 
 
 def to_spec(cfg: DictConfig | dict[str, Any]) -> dict[str, Any]:
-    """Plain resolved dict of a dataset definition (app keys like `root` dropped): what a
-    Hydra app passes to the functions here.
+    """Plain resolved dict of a dataset definition (app keys like `root` dropped).
+
+    What a Hydra app passes to the functions here.
     """
     if isinstance(cfg, DictConfig):
         spec = OmegaConf.to_container(cfg, resolve=True)
@@ -138,8 +141,9 @@ def _hydra_value(v: Any) -> str:
 
 @functools.lru_cache(maxsize=4)
 def _default_spec_json(stamp: tuple[float, ...]) -> str:
-    """The default definition as JSON, cached per modification time of the config files
-    (a Hydra compose takes about 0.3 s, and every generate_dataset call needs it).
+    """The default definition as JSON, cached per modification time of the config files.
+
+    A Hydra compose takes about 0.3 s, and every generate_dataset call needs it.
     """
     return json.dumps(to_spec(compose_dataset_config()))
 

@@ -74,8 +74,10 @@ class InputModes:
 
 def input_modes(spec: Mapping[str, Any] | None, where: str = "data.inputs",
                 require_estimate: bool = True) -> InputModes:
-    """Validated modes from a config block (None: the clean default); `require_estimate`:
-    ``estimated`` wind needs the estimate's parameters (the network's modes do not).
+    """Validated modes from a config block (None: the clean default).
+
+    `require_estimate`: ``estimated`` wind needs the estimate's parameters (the network's modes
+    do not).
 
     Raises:
         ConfigError: an unknown mode, or ``estimated`` wind without its parameters.
@@ -214,8 +216,10 @@ LOGGED: dict[str, InputModes] = {"px4": InputModes("observed", "estimated")}
 
 @dataclass(frozen=True)
 class EvaluationInputs:
-    """The modes of one evaluation: `modes` as asked, `applied` the transform of the stored
-    columns (a logged estimate is used as is), `trained` the run's own modes.
+    """The modes of one evaluation: as asked, as applied to the stored columns, and as trained.
+
+    `modes` as asked, `applied` the transform of the stored columns (a logged estimate is used
+    as is), `trained` the run's own modes.
     """
 
     modes: InputModes

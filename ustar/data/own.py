@@ -189,8 +189,9 @@ def split_episodes(ids: Sequence[int], split: dict[str, Any]) -> dict[int, str]:
 
 def split_folder(source: str | os.PathLike[str], split: dict[str, Any],
                  split_root: str | os.PathLike[str] | None = None) -> Path:
-    """Where the split of `source` is written: `split_root`, else
-    ``SOURCE/splits/seed<S>-train<f>-val<f>-test<f>`` (absolute).
+    """Where the split of `source` is written.
+
+    `split_root`, else ``SOURCE/splits/seed<S>-train<f>-val<f>-test<f>`` (absolute).
     """
     if split_root is not None:
         return Path(split_root).expanduser().resolve()
@@ -201,8 +202,9 @@ def split_folder(source: str | os.PathLike[str], split: dict[str, Any],
 
 def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
                    split: dict[str, Any], folder: str | os.PathLike[str]) -> dict[str, Any]:
-    """The manifest of the split of `source`'s `subsets`, to be written in `folder`: the
-    source's episode entries with their checksums, each under its role and with its file
+    """The manifest of the split of `source`'s `subsets`, to be written in `folder`.
+
+    The source's episode entries with their checksums, each under its role and with its file
     named relative to `folder`.
     """
     source, folder = Path(source).resolve(), Path(folder).resolve()
@@ -234,8 +236,10 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
 
 def check_source(source: str | os.PathLike[str], subsets: Sequence[str],
                  split: dict[str, Any] | None, make: str | None = None) -> None:
-    """Refuse, before any work, a missing source folder (naming how it is made), subsets it
-    lacks, or too few episodes for `split` (None: the folder's own train/val/test).
+    """Refuse, before any work, a source that cannot give the split.
+
+    A missing source folder (naming how it is made), subsets it lacks, or too few episodes for
+    `split` (None: the folder's own train/val/test).
     """
     source = Path(source)
     if not (source / MANIFEST).is_file():

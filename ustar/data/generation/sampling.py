@@ -22,8 +22,9 @@ OVERFLOW_STRIDE = 1000
 
 
 def subset_block(spec: dict[str, Any], name: str) -> int | None:
-    """How many ids follow a subset's ``first_id`` before the next subset's ``first_id``
-    (None for the last subset): the room of its contiguous block of ids.
+    """How many ids follow a subset's ``first_id`` before the next subset's ``first_id``.
+
+    None for the last subset: the room of its contiguous block of ids.
     """
     first = spec["subsets"][name]["first_id"]
     above = [s["first_id"] for s in spec["subsets"].values() if s["first_id"] > first]

@@ -90,9 +90,10 @@ def _gas_constant(aircraft: str, dt: float) -> float:
 
 
 def gas_constant(spec: dict[str, Any]) -> float:
-    """JSBSim's gas constant from its own standard atmosphere, rho = P / (R T), measured once
-    per process on a fresh model at its default initial condition (the same expression and
-    state every episode used to evaluate, so the same bits).
+    """JSBSim's gas constant from its own standard atmosphere, rho = P / (R T).
+
+    Measured once per process on a fresh model at its default initial condition (the same
+    expression and state every episode used to evaluate, so the same bits).
     """
     return _gas_constant(str(spec["aircraft"]), float(spec["dt"]))
 

@@ -189,8 +189,10 @@ def find_logs(inputs: str | Sequence[str]) -> list[tuple[str, Path]]:
 
 
 def _check_root(root: Path, overwrite: bool) -> None:
-    """Refuse a `root` we could damage: a file, a non-empty folder that is not a PX4
-    conversion of ours, or one of ours (without `overwrite`) or holding files of others.
+    """Refuse a `root` we could damage.
+
+    A file, a non-empty folder that is not a PX4 conversion of ours, or one of ours (without
+    `overwrite`) or holding files of others.
     """
     if root.exists() and not root.is_dir():
         raise ConversionError(f"root={root} is a file; give a new or empty folder")

@@ -36,8 +36,9 @@ class Series:
 
 
 def clean_series(data: Mapping[str, np.ndarray], prefer_sample: bool) -> Series:
-    """Time base from ``timestamp_sample`` (where non-zero) or ``timestamp``; drop rows with
-    no time, duplicates and rows that go back in time, counting each.
+    """Time base from ``timestamp_sample`` (where non-zero) or ``timestamp``.
+
+    Drops rows with no time, duplicates and rows that go back in time, counting each.
     """
     stamp = np.asarray(data["timestamp"]).astype(np.int64)
     t = stamp.copy()
@@ -59,8 +60,9 @@ def clean_series(data: Mapping[str, np.ndarray], prefer_sample: bool) -> Series:
 
 
 def common_grid(clocks: Sequence[np.ndarray], rate_hz: float) -> np.ndarray | None:
-    """Ticks (int64 us) on the absolute ``1/rate_hz`` lattice within the span every clock
-    covers, or None if the clocks do not overlap.
+    """Ticks (int64 us) on the absolute ``1/rate_hz`` lattice within the span every clock covers.
+
+    None if the clocks do not overlap.
     """
     step = round(1e6 / rate_hz)
     lo = max(int(t[0]) for t in clocks)
@@ -89,8 +91,9 @@ class Resampled:
         return (1.0 - a) * values[self.j] + a * values[j1]
 
     def interp_quaternion(self, q: np.ndarray) -> np.ndarray:
-        """Unit quaternions (N, 4) at the grid: the neighbours put in one hemisphere,
-        interpolated linearly and normalised.
+        """Unit quaternions (N, 4) at the grid.
+
+        The neighbours are put in one hemisphere, interpolated linearly and normalised.
         """
         qa, qb = q[self.j], q[self.next(q.shape[0])]
         qb = np.where((np.sum(qa * qb, 1) < 0)[:, None], -qb, qb)  # same hemisphere

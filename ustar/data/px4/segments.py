@@ -110,8 +110,9 @@ class Channels:
 
 
 def ustar_channels(sig: OnGrid, mapping: ActuatorMapping) -> Channels:
-    """Body velocity (NED velocity rotated into the body), ZYX Euler angles and the mapped
-    controls at every tick.
+    """Body velocity, ZYX Euler angles and the mapped controls at every tick.
+
+    The body velocity is the NED velocity rotated into the body.
     """
     controls3 = mapping.surfaces_to_controls(np.nan_to_num(sig.servo[:, : mapping.E_n.shape[1]]))
     throttle = sig.motor.mean(1)
