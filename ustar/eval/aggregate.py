@@ -95,8 +95,10 @@ def _summary(values: Sequence[float], confidence: float) -> SeedSummary:
 
 def _seed_pairs(table: dict[str, dict[int, float]], v: str, ref: str,
                 fixed: set[str]) -> list[float]:
-    """Per-seed differences ``v - ref``: on the seeds both have, or, where one side is a
-    fixed (deterministic, one-run) variant, its one value against every seed of the other.
+    """Per-seed differences ``v - ref``, paired on seeds or against a fixed variant's one value.
+
+    On the seeds both have, or, where one side is a fixed (deterministic, one-run) variant, its
+    one value against every seed of the other.
     """
     a, b = table.get(v, {}), table.get(ref, {})
     if not a or not b:
@@ -129,8 +131,10 @@ def _number(text: str | None) -> float:
 
 def _episode_matrices(runs: Sequence[Any], per_episode: dict[Path, dict], metric: str
                       ) -> tuple[list[int], dict[str, np.ndarray]]:
-    """{variant: (seeds, episodes) per-episode values of `metric`} on the episodes every
-    run with that column has (``<subset>/<column>`` -> column of the subset's rows).
+    """{variant: (seeds, episodes) per-episode values of `metric`} on their common episodes.
+
+    The episodes are those every run with that column has (``<subset>/<column>`` -> column of
+    the subset's rows).
     """
     if "/" not in metric:
         return [], {}

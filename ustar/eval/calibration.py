@@ -250,8 +250,9 @@ def save_calibration(run_dir: str | Path, cal: Calibration) -> Path:
 
 # --------------------------------------------------------------------------- fitting
 def _episode_weights(episode_index: np.ndarray) -> np.ndarray:
-    """Weight 1 / (episodes * windows of its episode) per window: each episode sums to
-    1 / episodes, so long episodes do not outweigh short ones.
+    """Weight 1 / (episodes * windows of its episode) per window.
+
+    Each episode sums to 1 / episodes, so long episodes do not outweigh short ones.
     """
     _, inverse, counts = np.unique(episode_index, return_inverse=True, return_counts=True)
     return 1.0 / (len(counts) * counts[inverse])

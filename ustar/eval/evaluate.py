@@ -95,9 +95,10 @@ class SubsetResult:
 def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
                          batch_size: int, inputs: InputModes | None = None,
                          seed: int = 0) -> dict[str, np.ndarray]:
-    """One-step predictions of every window, in episode then time order, the history
-    holding `inputs` (`ustar.data.inputs`; None: clean states and true wind; `seed` the
-    dataset's) and the targets the clean states.
+    """One-step predictions of every window, in episode then time order.
+
+    The history holds `inputs` (`ustar.data.inputs`; None: clean states and true wind; `seed`
+    the dataset's) and the targets are the clean states.
 
     Returns arrays with one row per window: ``mean`` (N, 12), ``std`` (N, 12) if any,
     ``target`` (N, 12), ``x`` (N, 12) the current input state, ``wind`` (N, 3) the current
@@ -208,9 +209,10 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
 def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
                       history: int, state_std: np.ndarray, settings: dict[str, Any]
                       ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
-    """Deterministic multi-start rollouts (``evaluation.multi_start``): the subset's
-    ``<name>/ms_...`` metrics and per-episode rows (`ustar.eval.multistart`); none when
-    disabled or no episode holds a start.
+    """Deterministic multi-start rollouts (``evaluation.multi_start``): metrics, per-episode rows.
+
+    The subset's ``<name>/ms_...`` metrics and per-episode rows (`ustar.eval.multistart`); none
+    when disabled or no episode holds a start.
     """
     ms = settings.get("multi_start") or {}
     if not ms.get("enabled", False):
@@ -228,8 +230,10 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
 
 def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.ndarray]],
                   state_std: np.ndarray, unc: dict[str, Any]) -> None:
-    """Each episode's raw one-step PICP at every ``picp_coverages`` level (``picp<c>``
-    columns of per_episode.csv; pooled over the subset's windows they give ``picp<c>``).
+    """Each episode's raw one-step PICP at every ``picp_coverages`` level.
+
+    The ``picp<c>`` columns of per_episode.csv; pooled over the subset's windows they give
+    ``picp<c>``.
     """
     for i, r in enumerate(results):
         err = torch.from_numpy(split["err"][i] / state_std)
@@ -244,9 +248,11 @@ def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
                      calibration: OneStepCalibration | None = None
                      ) -> tuple[dict[str, float], tuple[np.ndarray, np.ndarray] | None,
                                 dict[str, dict[str, np.ndarray]] | None]:
-    """One-step metrics of every window (z-scored and grouped RMSE, uncertainty), the
-    reliability curve (nominal, observed) of probabilistic models, and their per-group
-    curves raw and calibrated (`group_uncertainty`).
+    """One-step metrics of every window, the reliability curve and its per-group curves.
+
+    The metrics are z-scored and grouped RMSE and uncertainty; the reliability curve (nominal,
+    observed) is that of probabilistic models, with their per-group curves raw and calibrated
+    (`group_uncertainty`).
     """
     m: dict[str, float] = {}
     levels = nominal_levels(**unc["calibration_levels"])
@@ -332,7 +338,8 @@ def _split_by_episode(pred: dict[str, np.ndarray], episodes: Sequence[Episode],
 
 def derivative_metrics(means: Sequence[np.ndarray], targets: Sequence[np.ndarray], dt: float,
                        p: str) -> dict[str, float]:
-    """Derivative consistency: FD of each episode's one-step sequence vs FD of the clean one,
+    """Derivative consistency: FD of each episode's one-step sequence vs FD of the clean one.
+
     RMSE per physical group.
     """
     d_err = np.concatenate([state_derivatives(mean, dt) - state_derivatives(truth, dt)
@@ -379,8 +386,9 @@ def score_rollout(ep: Episode, roll: np.ndarray, history: int, state_std: np.nda
 def maneuver_rows(name: str, ep: Episode, roll: np.ndarray, history: int,
                   state_std: np.ndarray, dt: float, mcfg: dict[str, Any]
                   ) -> tuple[np.ndarray, list[tuple[int, int]], list[dict[str, Any]]]:
-    """The episode's maneuver score, its high-maneuver segments and one row per segment
-    with the rollout's fast-state RMSE there.
+    """The episode's maneuver score, its high-maneuver segments and a rollout RMSE row per segment.
+
+    One row per segment with the rollout's fast-state RMSE there.
     """
     fast = [STATE_NAMES.index(s) for s in mcfg["fast_states"]]
     score = maneuver_score(ep.states, dt, rate_scale_radps=mcfg["rate_scale_radps"],
@@ -427,8 +435,10 @@ def _episode_result(name: str, ep: Episode, r: RolloutErrors, score: np.ndarray,
 
 def rollout_metrics(name: str, rolled: Sequence[RolloutErrors], dt: float,
                     horizons_s: Sequence[float]) -> tuple[dict[str, float], list[dict[str, Any]]]:
-    """Pooled rollout metrics (`trajectory_metrics`, counts ``rollout_episodes@<h>s``) and
-    the per-step horizon table (``horizons.csv`` rows).
+    """Pooled rollout metrics and the per-step horizon table.
+
+    The metrics are `trajectory_metrics` (counts ``rollout_episodes@<h>s``); the table's rows
+    are the ``horizons.csv`` rows.
 
     Episodes of unequal length (real flights) are NaN-padded: each horizon step pools the
     episodes that reach it, and says how many.
@@ -507,8 +517,9 @@ def median_ms(fn: Callable[[], Any], repeats: int = 20, warmup: int = 3) -> floa
 def cost(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
          settings: dict[str, Any], inputs: InputModes | None = None,
          seed: int = 0) -> dict[str, Any]:
-    """Parameter count, one-step latency per batch size, rollout time per step (median),
-    on windows holding `inputs` (None: clean states, true wind).
+    """Parameter count, one-step latency per batch size, rollout time per step (median).
+
+    Timed on windows holding `inputs` (None: clean states, true wind).
     """
     net.eval()
     data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed)

@@ -235,8 +235,9 @@ def plot_maneuver_segment(path: PathLike, t: np.ndarray, truth: np.ndarray,
 
 def plot_trajectory(path: PathLike, t: np.ndarray, truth_ned: np.ndarray,
                     rollout_ned: np.ndarray, title: str = "") -> Figure:
-    """Fig. 8: the trajectory as a top view (east, north; equal scales) and the altitude
-    (= -down) over time, truth vs rollout.
+    """Fig. 8: the trajectory as a top view and the altitude over time, truth vs rollout.
+
+    The top view plots east, north with equal scales; the altitude is -down.
 
     Two panels, not one 3-D plot: an episode climbs or sinks tens of metres while it
     flies kilometres, so a 3-D box flattens the altitude to nothing.
@@ -536,8 +537,9 @@ def plot_rollout_fan(path: PathLike, t: np.ndarray, truth: np.ndarray, center: n
                      std: np.ndarray, labels: Sequence[str], levels: Sequence[float],
                      horizontal: tuple[np.ndarray, np.ndarray] | None = None,
                      title: str = "") -> Figure:
-    """Fig. 15: a rollout's fan chart, the truth inside the central bands of its
-    predictive distribution (``center ± z_p std`` for each level p of `levels`).
+    """Fig. 15: a rollout's fan chart, the truth inside the central bands of its predictive law.
+
+    The bands are ``center ± z_p std`` for each level p of `levels`.
 
     Args:
         t: (n,) time since the rollout's start [s].
@@ -587,8 +589,9 @@ def plot_rollout_coverage(path: PathLike, horizons_s: np.ndarray,
                           coverage: Mapping[str, Mapping[str, Mapping[str, np.ndarray]]],
                           nominal: float, controls: Sequence[str] = (),
                           title: str = "Rollout interval coverage against horizon") -> Figure:
-    """Fig. 16: rollout PICP against horizon, one panel per group, one colour per subset;
-    calibrated solid, raw dashed, the nominal level grey. Diagnostic control subsets
+    """Fig. 16: rollout PICP against horizon, one panel per group, one colour per subset.
+
+    Calibrated solid, raw dashed, the nominal level grey. Diagnostic control subsets
     (`controls`) are labelled so.
 
     Args:

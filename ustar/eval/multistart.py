@@ -47,8 +47,10 @@ def diverged_mask(pred: np.ndarray, truth: np.ndarray, limits: dict[str, float])
 
 @dataclass(frozen=True)
 class Start:
-    """One rollout start: episode `episode` (index into the subset's list), first predicted
-    sample `index`, and the number of predicted `steps`.
+    """One rollout start: episode, first predicted sample and number of predicted steps.
+
+    Episode `episode` (index into the subset's list), first predicted sample `index`, and the
+    number of predicted `steps`.
     """
 
     episode: int
@@ -58,8 +60,9 @@ class Start:
 
 def rollout_starts(episodes: Sequence[Episode], history: int, every: int,
                    steps: int) -> list[Start]:
-    """Starts every `every` samples from the first warm start on, each rolled `steps` steps
-    (an episode shorter than H + steps gets one start, rolled to its end).
+    """Starts every `every` samples from the first warm start on, each rolled `steps` steps.
+
+    An episode shorter than H + steps gets one start, rolled to its end.
     """
     if every < 1 or steps < 1:
         raise ValueError(f"rollout starts need every >= 1 and steps >= 1, got {every}, {steps}")
@@ -158,8 +161,10 @@ def nan_rmse(err: np.ndarray, axis: Any = None) -> np.ndarray:
 
 @dataclass
 class Curves:
-    """Per-step curves of trajectories (n_max,): instantaneous all-state RMSE `inst`, RMSE
-    over [0, t] `cum`, per-axis position RMSE `pos` [m] and trajectories scored `alive`.
+    """Per-step curves of trajectories (n_max,): `inst`, `cum`, `pos` and `alive`.
+
+    Instantaneous all-state RMSE `inst`, RMSE over [0, t] `cum`, per-axis position RMSE `pos`
+    [m] and trajectories scored `alive`.
     """
 
     inst: np.ndarray
@@ -176,8 +181,10 @@ def _padded(arrays: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def horizon_curves(z_err: Sequence[np.ndarray], pos_err: Sequence[np.ndarray]) -> Curves:
-    """The per-step curves of trajectories' normalised errors (T_i, 12) and position errors
-    (T_i, 3) [m]; each step pools the trajectories that reach it, NaN (diverged) ignored.
+    """The per-step curves of trajectories' normalised errors and position errors.
+
+    Normalised errors (T_i, 12) and position errors (T_i, 3) [m]; each step pools the
+    trajectories that reach it, NaN (diverged) ignored.
     """
     zr = _padded(z_err)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -191,9 +198,11 @@ def horizon_curves(z_err: Sequence[np.ndarray], pos_err: Sequence[np.ndarray]) -
 
 
 def position_norms(pos_err: Sequence[np.ndarray]) -> tuple[float, float]:
-    """Euclidean position error [m]: its RMS over every scored sample, and the mean over
-    trajectories of each trajectory's maximum (sqrt(3) x the per-axis RMS for isotropic
-    errors). NaN (diverged) samples are left out; a trajectory with none left, too.
+    """Euclidean position error [m]: RMS over every scored sample and mean per-trajectory maximum.
+
+    Its RMS over every scored sample, and the mean over trajectories of each trajectory's
+    maximum (sqrt(3) x the per-axis RMS for isotropic errors). NaN (diverged) samples are left
+    out; a trajectory with none left, too.
     """
     dist = [np.linalg.norm(p, axis=1) for p in pos_err]
     flat = np.concatenate(dist)
@@ -231,10 +240,11 @@ def trajectory_metrics(p: str, z_err: Sequence[np.ndarray], pos_err: Sequence[np
 def multistart_metrics(p: str, pred: np.ndarray, truth: np.ndarray, starts: Sequence[Start],
                        state_std: np.ndarray, dt: float, horizons_s: Sequence[float]
                        ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
-    """Metrics of multi-start rollouts (B, n, 12) (NaN after divergence), keys
-    ``<p>ms_<trajectory_metrics key>`` (counts ``ms_rollout_starts@<h>s``) plus
-    ``ms_starts`` and ``ms_diverged_starts``, and the same per episode index (pooled over
-    that episode's starts; keys without `p`, for per_episode.csv).
+    """Metrics of multi-start rollouts (B, n, 12) (NaN after divergence), pooled and per episode.
+
+    Keys ``<p>ms_<trajectory_metrics key>`` (counts ``ms_rollout_starts@<h>s``) plus
+    ``ms_starts`` and ``ms_diverged_starts``, and the same per episode index (pooled over that
+    episode's starts; keys without `p`, for per_episode.csv).
     """
     def errors(js: Sequence[int]) -> tuple[list[np.ndarray], list[np.ndarray]]:
         z, pos = [], []

@@ -37,8 +37,9 @@ def _pick(results: SubsetResult, episode_id: int | None) -> Any:
 def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
                   settings: dict[str, Any], out: Path,
                   rollouts: RolloutUncertainty | None = None) -> list[Path]:
-    """The per-run figures of SPEC §4.1 that apply to this model and these subsets (and
-    the rollout-uncertainty figures 15-16 when `rollouts` were sampled).
+    """The per-run figures of SPEC §4.1 that apply to this model and these subsets.
+
+    And the rollout-uncertainty figures 15-16 when `rollouts` were sampled.
     """
     fig_cfg = settings["figures"]
     shown = [STATE_NAMES.index(s) for s in fig_cfg["states_shown"]]
@@ -125,8 +126,9 @@ def write_figures(results: dict[str, SubsetResult], net: NextStatePredictor,
 
 
 def format_column(values: Sequence[float | None], digits: int) -> list[str]:
-    """Format one table column: every real value with `digits` significant digits, and
-    one notation for the whole column.
+    """Format one table column: every real value with `digits` significant digits.
+
+    One notation for the whole column.
 
     The column is written in scientific notation when any of its non-zero values would
     be in ``%g``'s (exponent < -4 or >= `digits`), else in fixed notation; trailing zeros
@@ -309,8 +311,9 @@ def report_markdown(run_dir: Path, cfg: DictConfig, metrics: dict[str, Any],
 
 def rollout_uncertainty_lines(metrics: dict[str, Any], subsets: Sequence[str],
                               label: dict[str, str], digits: int) -> list[str]:
-    """Table 8's rollout half: per group, rollout PICP and MPIW per horizon, raw / calibrated
-    in each cell (nothing when the rollouts were not sampled).
+    """Table 8's rollout half: per group, rollout PICP and MPIW per horizon, raw / calibrated.
+
+    Raw / calibrated in each cell (nothing when the rollouts were not sampled).
     """
     found = [k for k in metrics if k.startswith(f"{subsets[0]}/rollout_picp") and "_cal" not in
              k and k.endswith("/dynamic")]

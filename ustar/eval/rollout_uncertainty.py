@@ -1,5 +1,7 @@
-"""Rollout uncertainty: interval scores of multi-start rollouts per horizon and group, and
-their horizon-dependent calibration, fitted on val rollouts only (docs/uncertainty.md).
+"""Rollout uncertainty: interval scores of multi-start rollouts and their calibration.
+
+Interval scores per horizon and group, and their horizon-dependent calibration, fitted on val
+rollouts only (docs/uncertainty.md).
 
 Its starts are the multi-start grid of `ustar.eval.multistart` (``evaluation.multi_start``:
 a start every ``start_every_s`` after the first warm start, each rolled ``horizon_s``; an
@@ -98,8 +100,9 @@ def _empty(starts: list[Start]) -> Moments:
 
 
 def subset_generator(seed: int, subset: str, device: torch.device) -> torch.Generator:
-    """The generator of one subset's draws, from (seed, subset name): the same draws
-    whichever other subsets are evaluated, and in whatever order.
+    """The generator of one subset's draws, from (seed, subset name).
+
+    The same draws whichever other subsets are evaluated, and in whatever order.
     """
     words = np.random.SeedSequence([int(seed), *subset.encode()]).generate_state(2)
     g = torch.Generator(device=device)
@@ -238,8 +241,9 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
 
 
 def _conformal(ratio: np.ndarray, coverage: float) -> float | None:
-    """The ceil((n+1) c)-th smallest ratio (split-conformal); None if n is too small for
-    that rank or the value is infinite.
+    """The ceil((n+1) c)-th smallest ratio (split-conformal).
+
+    None if n is too small for that rank or the value is infinite.
     """
     n = ratio.size
     rank = math.ceil((n + 1) * coverage)
@@ -277,8 +281,9 @@ def scale_table(fit: Mapping[str, Any], horizons_s: Sequence[float],
 
 
 def scale_at(table: np.ndarray, horizons_s: Sequence[float], t_s: np.ndarray) -> np.ndarray:
-    """The scale at rollout times `t_s` (K,), linear in horizon between the fitted ones and
-    constant outside them -> (K, 12).
+    """The scale at rollout times `t_s` (K,) -> (K, 12).
+
+    Linear in horizon between the fitted ones and constant outside them.
     """
     h = np.asarray(horizons_s, dtype=np.float64)
     return np.stack([np.interp(t_s, h, table[:, i]) for i in range(table.shape[1])], axis=1)
@@ -448,8 +453,10 @@ FAN_STATES = ("u", "w", "q")
 
 def write_rollout_figures(ru: RolloutUncertainty, settings: Mapping[str, Any], out: Path,
                           dt: float, source: str = "trajectory sampling") -> list[Path]:
-    """Fig. 15, the fan chart of the first start of the ID and wind-OOD episodes of the
-    figures (calibrated bands where a fit exists), and Fig. 16, coverage against horizon.
+    """Fig. 15, the fan chart, and Fig. 16, coverage against horizon.
+
+    Fig. 15 is the fan chart of the first start of the ID and wind-OOD episodes of the figures
+    (calibrated bands where a fit exists).
     """
     from ustar.eval import figures
 

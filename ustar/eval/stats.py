@@ -1,5 +1,6 @@
-"""Seed statistics of SPEC §4 (means, SD, Student t intervals, paired differences) and the
-episode-level bootstrap over test episodes.
+"""Seed statistics of SPEC §4 and the episode-level bootstrap over test episodes.
+
+The seed statistics are means, SD, Student t intervals and paired differences.
 
 A "table" here is ``{variant: {seed: value}}`` for one metric. Intervals are two-sided
 Student t intervals with n - 1 degrees of freedom: ``mean ± t_{1-α/2, n-1} · SD / √n``,
@@ -149,9 +150,10 @@ def best_variant_per_seed(table: Table, lower_is_better: bool = True) -> dict[in
 
 
 def clear_minimum(values: Sequence[float] | np.ndarray, margin: float) -> int | None:
-    """Index of the smallest finite value if it lies at least `margin` (a fraction) below
-    the second smallest, else None (Fig. 12's stars: "minima at least 3 % below the
-    second-lowest value"). Fewer than two finite values have no clear minimum.
+    """Index of the smallest finite value if it lies at least `margin` below the second, else None.
+
+    `margin` is a fraction (Fig. 12's stars: "minima at least 3 % below the second-lowest
+    value"). Fewer than two finite values have no clear minimum.
     """
     if not 0.0 <= margin < 1.0:
         raise ValueError(f"margin must be a fraction in [0, 1), got {margin}")
@@ -193,8 +195,9 @@ def spearman(x: Sequence[float] | np.ndarray,
 # --------------------------------------------------------------------- episode bootstrap
 @dataclass(frozen=True)
 class BootstrapSummary:
-    """A statistic over test episodes, its percentile bootstrap interval, and what it rests
-    on: `episodes` resampled (those with a value in every run) `resamples` times.
+    """A statistic over test episodes, its percentile bootstrap interval, and what it rests on.
+
+    It rests on `episodes` resampled (those with a value in every run) `resamples` times.
     """
 
     episodes: int
@@ -206,9 +209,10 @@ class BootstrapSummary:
 
 
 def episode_statistic(metric: str) -> str:
-    """How per-episode values of `metric` pool into the subset's value: "rms" for root-mean-
-    square errors (``..rmse..``, ``.._rms_..``, ``rollout_err@..``: the root of the mean of
-    squares), else "mean" (coverage, per-episode maxima).
+    """How per-episode values of `metric` pool into the subset's value: "rms" or "mean".
+
+    "rms" for root-mean-square errors (``..rmse..``, ``.._rms_..``, ``rollout_err@..``: the
+    root of the mean of squares), else "mean" (coverage, per-episode maxima).
     """
     name = metric.rsplit("/", 1)[-1]
     return "rms" if ("rmse" in name or "_rms_" in name or "err@" in name) else "mean"
@@ -222,8 +226,9 @@ def bootstrap_indices(n: int, resamples: int, seed: int) -> np.ndarray:
 
 
 def _pooled(values: np.ndarray, idx: np.ndarray | None, kind: str) -> np.ndarray:
-    """The statistic of (seeds, episodes) values on resamples `idx` (B, n) (None: the sample
-    itself), averaged over seeds: (B,) or ().
+    """The statistic of (seeds, episodes) values on resamples `idx`, averaged over seeds.
+
+    `idx` is (B, n) (None: the sample itself); the result is (B,) or ().
     """
     x = values if idx is None else values[:, idx]  # (S, n) or (S, B, n)
     with warnings.catch_warnings():
@@ -273,8 +278,9 @@ def paired_bootstrap(values: Sequence[Sequence[float]] | np.ndarray,
                      reference: Sequence[Sequence[float]] | np.ndarray, kind: str,
                      confidence: float = 0.95, resamples: int = 2000,
                      seed: int = 0) -> BootstrapSummary:
-    """Paired bootstrap of ``statistic(values) - statistic(reference)`` on the same resampled
-    episodes (both (n,) or (seeds, n), episodes in the same order).
+    """Paired bootstrap of ``statistic(values) - statistic(reference)`` on the same resamples.
+
+    The same resampled episodes for both (both (n,) or (seeds, n), episodes in the same order).
     """
     a, b = _as_seeds(values), _as_seeds(reference)
     if a.shape[1] != b.shape[1]:
