@@ -163,8 +163,9 @@ def check_format(fmt: str) -> str:
 
 def example_inputs(net: NextStatePredictor, history: int, batch: int,
                    seed: int = 0) -> tuple[Tensor, Tensor, Tensor]:
-    """A plausible input batch: each channel near the training mean, within a tenth of its
-    std (the statistics the checkpoint carries). For tracing and self-checks only.
+    """A plausible input batch: each channel near the training mean, within a tenth of its std.
+
+    The statistics are those the checkpoint carries. For tracing and self-checks only.
     """
     gen = torch.Generator().manual_seed(seed)
     norm = net.norm

@@ -76,9 +76,10 @@ def _rotate_position(x: Array, psi: Array, inverse: bool = False) -> Array:
 
 def heading_frame(states: Array, wind: Array, reference: Array | None = None
                   ) -> tuple[Array, Array]:
-    """States and wind of a history in the heading frame of its last (current) sample, or
-    of `reference`, a state (..., 12) that fixes the frame for every sample (the stateful
-    encoder's rollout start sample).
+    """States and wind of a history in the heading frame of its last sample or of `reference`.
+
+    The last sample is the current one; `reference`, a state (..., 12), fixes the frame for
+    every sample (the stateful encoder's rollout start sample).
 
     Shapes: states (..., H, 12), wind (..., H, 3) -> the same shapes.
     """

@@ -29,8 +29,10 @@ def _git(args: list[str], cwd: Path) -> str | None:
 
 @cache
 def code_provenance() -> dict[str, str | bool | None]:
-    """``code/git_commit`` and ``code/git_dirty`` of the checkout ustar is imported from
-    (None for an installed copy, not a checkout) and ``code/<package>`` versions.
+    """``code/git_commit`` and ``code/git_dirty`` of the ustar checkout, and package versions.
+
+    The checkout is the one ustar is imported from (None for an installed copy, not a
+    checkout); the versions are ``code/<package>``.
 
     ``git_dirty`` is True when tracked files differ from the commit, so a result from
     uncommitted code is never mistaken for one from the commit.

@@ -128,8 +128,10 @@ def is_run_folder(path: PathLike) -> bool:
 
 
 def is_finished(path: PathLike) -> bool:
-    """Whether training finished: ``metrics.json`` is written after fit, so ``last.ckpt``
-    alone may be a crashed or still-running run's.
+    """Whether training finished.
+
+    ``metrics.json`` is written after fit, so ``last.ckpt`` alone may be a crashed or
+    still-running run's.
     """
     p = Path(path)
     return (p / LAST_CHECKPOINT).is_file() and (p / METRICS_FILE).is_file()

@@ -416,7 +416,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
                             units: Mapping[str, str] | None = None,
                             outlier_ratio: float | None = 3.0,
                             title: str = "Variant comparison") -> Figure:
-    """Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
+    r"""Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
 
     Bars start at zero so that their lengths compare. A bar above `outlier_ratio` times
     the panel's median is cut at the top of the axis (marked by a zigzag, its value

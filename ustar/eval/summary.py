@@ -91,10 +91,11 @@ def metric_unit(metric: str) -> str:
 
 
 def variant_label(record: RunRecord) -> str:
-    """A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", from the run's config as
-    `find_runs` read it (``model.net``: physics prior, encoder, gate, uncertainty head;
-    ``init_from``: fine-tuned from another run). Only the variant name if the config
-    says nothing about the network.
+    r"""A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", from the run's config.
+
+    The config as `find_runs` read it (``model.net``: physics prior, encoder, gate, uncertainty
+    head; ``init_from``: fine-tuned from another run). Only the variant name if the config says
+    nothing about the network.
     """
     net = record.net
     core = ["phys"] if net.get("physics") else []
@@ -242,8 +243,9 @@ def _horizons(keys: Sequence[str], prefix: str) -> list[str]:
 
 def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
                  n_runs: Mapping[str, int]) -> list[str]:
-    """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per
-    variant; columns (name, header).
+    """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per variant.
+
+    Columns (name, header).
     """
     extra, fixed = res["extra"], set(res["fixed"])
     names = [(k, h) for k, h in names if f"{TABLE_SUBSET}/{k}" in extra]

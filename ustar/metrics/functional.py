@@ -273,8 +273,9 @@ def coverage_curve(preds: Tensor, std: Tensor, target: Tensor, levels: Sequence[
 
 def calibration_error(preds: Tensor, std: Tensor, target: Tensor, levels: Sequence[float],
                       factors: Tensor | None = None) -> Tensor:
-    """``mean over levels c of |observed coverage(c) - c|`` for central Gaussian intervals
-    (`factors` as in `coverage_curve`).
+    """``mean over levels c of |observed coverage(c) - c|`` for central Gaussian intervals.
+
+    `factors` as in `coverage_curve`.
     """
     nominal, zs = _levels_tensor(levels)
     counts, total = _coverage_update(preds, std, target,

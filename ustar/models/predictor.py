@@ -175,8 +175,10 @@ class NextStatePredictor(nn.Module):
 
     def features(self, states: Tensor, controls: Tensor, wind: Tensor,
                  reference: Tensor | None = None) -> Tensor:
-        """Normalised network input per history sample, in the heading frame (SPEC §2) of
-        the last sample, or of `reference` (B, 12) (the stateful encoder's fixed frame).
+        """Normalised network input per history sample, in the heading frame (SPEC §2).
+
+        The frame of the last sample, or of `reference` (B, 12) (the stateful encoder's fixed
+        frame).
 
         Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> (B, H, 19)
         """
@@ -198,8 +200,9 @@ class NextStatePredictor(nn.Module):
     # -- incremental (stateful encoder) interface: what `rollout` drives -----------------
     @property
     def stateful(self) -> bool:
-        """Whether rollouts advance the encoder's state (`begin`/`advance`) instead of
-        re-encoding a sliding window (``model/encoder=gru_stateful``).
+        """Whether rollouts advance the encoder's state instead of re-encoding a sliding window.
+
+        The state advances by `begin`/`advance` (``model/encoder=gru_stateful``).
         """
         return bool(getattr(self.encoder, "stateful", False))
 
@@ -220,8 +223,9 @@ class NextStatePredictor(nn.Module):
 
     def advance(self, stream: StreamState, x: Tensor, c: Tensor, w: Tensor
                 ) -> tuple[Prediction, StreamState]:
-        """Append one sample (state x (B, 12), its controls c (B, 4) and wind w (B, 3)) and
-        predict the next state: one GRU step, no re-encoding.
+        """Append one sample and predict the next state: one GRU step, no re-encoding.
+
+        The sample is the state x (B, 12), its controls c (B, 4) and wind w (B, 3).
         """
         assert isinstance(self.encoder, GRUEncoder)
         f = self.features(x[:, None], c[:, None], w[:, None], stream.reference)[:, 0]

@@ -40,8 +40,9 @@ class GRUEncoder(nn.Module):
         return h[-1]
 
     def begin(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        """Encode a whole sequence once. Shapes: x (B, H, F) -> feature (B, hidden), hidden
-        state (layers, B, hidden).
+        """Encode a whole sequence once.
+
+        Shapes: x (B, H, F) -> feature (B, hidden), hidden state (layers, B, hidden).
         """
         _, h = self.gru(x)
         return h[-1], h
@@ -173,8 +174,10 @@ ENCODER_TARGETS: tuple[str, ...] = tuple(f"{c.__module__}.{c.__qualname__}"
 
 
 def check_stateful(spec: dict[str, object]) -> str | None:
-    """Why an encoder spec asking for ``stateful: true`` cannot have it, or None if it can
-    (or does not ask). Only encoders with ``can_be_stateful`` step one sample at a time.
+    """Why an encoder spec asking for ``stateful: true`` cannot have it, or None if it can.
+
+    None too if it does not ask. Only encoders with ``can_be_stateful`` step one sample at a
+    time.
     """
     if not spec.get("stateful"):
         return None
@@ -189,8 +192,10 @@ def check_stateful(spec: dict[str, object]) -> str | None:
 
 
 def encoder_spec(spec: dict[str, object]) -> dict[str, object]:
-    """An encoder spec with its ``_target_``. Specs saved before encoders were built by
-    ``_target_`` name them instead (``{name: gru, hidden: 128}``), and still load.
+    """An encoder spec with its ``_target_``.
+
+    Specs saved before encoders were built by ``_target_`` name them instead (``{name: gru,
+    hidden: 128}``), and still load.
     """
     if "_target_" in spec or "name" not in spec:
         return dict(spec)

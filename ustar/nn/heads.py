@@ -19,8 +19,9 @@ def mlp(in_features: int, hidden: int, out_features: int, layers: int = 1) -> nn
 
 
 class ResidualHead(nn.Module):
-    """Features -> an output in normalised units; the last layer starts near zero, so a
-    residual model starts as its physics prior and a data model as persistence.
+    """Features -> an output in normalised units; the last layer starts near zero.
+
+    So a residual model starts as its physics prior and a data model as persistence.
     """
 
     def __init__(self, in_features: int, out_features: int, hidden: int = 128,

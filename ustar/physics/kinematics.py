@@ -89,8 +89,10 @@ def _basis(euler: Tensor, with_ict: bool) -> Tensor:
 
 
 def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
-    """Stacked attitude matrices at `euler`: any of ``"R"`` (body to NED), ``"RT"`` (NED to
-    body) and ``"E"`` (body rates to Euler-angle rates, singular at theta = ±90 deg).
+    """Stacked attitude matrices at `euler`: any of ``"R"``, ``"RT"`` and ``"E"``.
+
+    ``"R"`` body to NED, ``"RT"`` NED to body, ``"E"`` body rates to Euler-angle rates
+    (singular at theta = ±90 deg).
 
     Args:
         euler: (phi, theta, psi) [rad].
