@@ -1,6 +1,9 @@
 """Time the full default dataset with 1 and all workers, against a bare JSBSim run() loop.
 
     python benchmarks/generate.py [overrides...]     e.g. episode_s=10
+
+The bare loop is timed before and after every generator run; each run is compared with the
+mean of its two neighbours (the machine may be shared).
 """
 
 from __future__ import annotations

@@ -53,12 +53,17 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
 def compose_experiment(experiment: str):
+    """The budget=full training config of `experiment`."""
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return compose("train", overrides=[f"experiment={experiment}", "budget=full",
                                            "paths.output_dir=/tmp"])
 
 
 def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
+    """A fresh `experiment` module normalised on `dm`, with training horizon `horizon`.
+
+    Its loss is the one-step mse at horizon 1, else the rollout loss.
+    """
     cfg = compose_experiment(experiment)
     module: DynamicsModule = build(cfg.model)
     assert dm.stats is not None
@@ -99,6 +104,7 @@ class BatchList(Dataset):
 
 
 def loader_of(batches: list) -> DataLoader:
+    """A DataLoader that yields the prepared `batches` as they are."""
     return DataLoader(BatchList(batches), batch_size=None, collate_fn=identity_collate)
 
 
@@ -106,9 +112,11 @@ class EpochTimer(L.Callback):
     """Times the training epoch itself (the per-step loop), not Trainer set-up and teardown."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Start the clock."""
         self.start = time.perf_counter()
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Stop the clock: `seconds` of the epoch."""
         self.seconds = time.perf_counter() - self.start
 
 

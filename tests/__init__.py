@@ -1,0 +1,1 @@
+"""The test suite (``python -m pytest``; markers in pyproject.toml)."""

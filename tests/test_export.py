@@ -46,7 +46,7 @@ def runs(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str,
 
 @pytest.fixture(scope="module")
 def exported(runs: dict[str, Path]) -> Callable[[str, str], Path]:
-    """exported(variant, fmt): the run's export, made once per module."""
+    """A function (variant, fmt) -> the run's export, made once per module."""
     made: dict[tuple[str, str], Path] = {}
 
     def get(variant: str, fmt: str) -> Path:

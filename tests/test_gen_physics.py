@@ -299,7 +299,7 @@ def test_every_surface_follows_its_ideal_surface(spec40, profile):
 
 
 def test_surfaces_follow_synthetic_commands_without_jsbsim():
-    """compensate + the chain model as plant: steps, reversals, chirp, rate-limit swings."""
+    """`compensate` + the chain model as plant: steps, reversals, chirp, rate-limit swings."""
     spec = spec_with()
     t = np.arange(2001) * spec["dt"]
     rng = np.random.default_rng(3)

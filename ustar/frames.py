@@ -106,7 +106,7 @@ def apply_increment(current: Array, delta: Array) -> Array:
 
 
 def heading_error(pred: Array, target: Array, current: Array) -> Array:
-    """pred - target with the horizontal position error in the heading frame of `current`.
+    """`pred - target` with the horizontal position error in the heading frame of `current`.
 
     Shapes: pred, target (B, ..., 12); current (B, 12).
     """

@@ -225,6 +225,7 @@ class RunRecord:
 
 
 def variant_key(name: str) -> tuple[Any, ...]:
+    """Sort key of a variant name: its digit runs compare as numbers."""
     # natural order: E2 < E10
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))
 

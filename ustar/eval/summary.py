@@ -259,6 +259,11 @@ def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
 def summary_markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str], reference: str,
               confidence: float, n_runs: Mapping[str, int],
               by_key: Mapping[tuple[str, int], RunRecord], baseline: str = "E1") -> str:
+    """The text of ``summary.md`` for the aggregation `res` of the runs below `base`.
+
+    Tables 9 and 10, the horizon, survival and position tables, paired differences against
+    `reference` and `baseline`, the best variant per seed, the code commits and the skipped runs.
+    """
     variants, seeds = res["variants"], res["seeds"]
     summary, differences, best = res["summary"], res["differences"], res["best"]
     rep = res["representative_seed"]
