@@ -167,7 +167,9 @@ class Model:
         """The tensor-level one-step map, for batch use (physical units, float32).
 
         Args:
-            states: (B, H, 12) the history's states; controls (B, H, 4); wind (B, H, 3).
+            states: (B, H, 12) the history's states.
+            controls: (B, H, 4) the history's controls.
+            wind: (B, H, 3) the history's wind.
 
         Returns:
             The predicted state one step after the last history sample.

@@ -175,7 +175,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
             the physics prior).
         deterministic: variants that do not depend on the seed (untrained); one run of
             such a variant stands for every seed (module docstring).
-        bootstrap_resamples, bootstrap_seed: the episode bootstrap's resamples and seed.
+        bootstrap_resamples: the episode bootstrap's number of resamples.
+        bootstrap_seed: the episode bootstrap's seed.
         confidence: level of the Student t intervals (SPEC §4: 0.95).
         representative_seed: seed of Table 9 and Figure 12 (the paper's 42); if no run has
             it, the smallest evaluated seed is used.

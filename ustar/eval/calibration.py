@@ -271,7 +271,8 @@ def fit_one_step(err: np.ndarray, std: np.ndarray, episode_index: np.ndarray, me
     """Fit a per-state one-step calibration from val errors (module docstring).
 
     Args:
-        err: (N, 12) errors mean - target, any units; std: (N, 12) predicted std, same units.
+        err: (N, 12) errors mean - target, any units.
+        std: (N, 12) predicted std, same units.
         episode_index: (N,) the episode of each window (for the episode weighting).
         method: "scale" or "conformal".
         levels: nominal levels the conformal quantiles are fitted at.

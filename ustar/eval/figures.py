@@ -146,9 +146,11 @@ def plot_grouped_rmse(path: PathLike, rmse: Mapping[str, Mapping[str, float]],
     """Fig. 5: one bar panel per state group (each in its unit), bars per subset.
 
     Args:
+        path: the PNG written.
         rmse: ``{subset: {group: value}}``, e.g. ``{"test": {"velocity_mps": 0.1, ...}}``;
             a group of `ustar.types.STATE_GROUPS` gets its unit on the y axis.
         controls: subsets drawn hatched and labelled "(control)" (the diagnostic controls).
+        title: the figure title.
     """
     if not rmse:
         raise ValueError("plot_grouped_rmse needs at least one subset")
@@ -372,10 +374,12 @@ def plot_reliability_groups(path: PathLike, nominal: np.ndarray,
     """Reliability diagrams per state group (one panel each), raw and calibrated intervals.
 
     Args:
+        path: the PNG written.
         nominal: (L,) nominal levels.
         curves: ``{intervals: {group: observed (L,)}}``, e.g. ``{"raw": ...,
             "calibrated": ...}``; every entry names the same groups. Each panel's title
             gives the observed coverage at the highest nominal level per curve.
+        title: the figure title.
     """
     c = _arr(nominal, "nominal", 1)
     if not curves:
@@ -424,11 +428,15 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
     None draws every bar in full.
 
     Args:
+        path: the PNG written.
         variants: V variant names (bar order).
         metrics: ``{panel title: (V,) values}``.
         runtime_ms: (V,) runtimes in ms, drawn as the last panel, or None.
         labels: V tick labels (e.g. ``"E5\nphysics+GRU"``); default: `variants`.
         units: ``{panel title: unit}`` for the y labels.
+        outlier_ratio: bars above this multiple of their panel's median are cut (see above);
+            None: none.
+        title: the figure title.
     """
     panels = dict(metrics)
     units = dict(units or {})
@@ -508,9 +516,11 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
 
     Args:
+        path: the PNG written.
         variants: V variant names.
         panels: ``{metric: (mean, ci_low, ci_high)}``, each (V,).
         units: ``{metric: unit}`` for the y labels.
+        title: the figure title.
     """
     if not panels:
         raise ValueError("plot_seed_intervals needs at least one metric")
@@ -542,8 +552,13 @@ def plot_rollout_fan(path: PathLike, t: np.ndarray, truth: np.ndarray, center: n
     The bands are ``center ± z_p std`` for each level p of `levels`.
 
     Args:
+        path: the PNG written.
         t: (n,) time since the rollout's start [s].
-        truth, center, std: (n, S), one panel per column, `labels` its y label with unit.
+        truth: (n, S) the true states, one panel per column.
+        center: (n, S) the predictive distribution's center.
+        std: (n, S) its std.
+        labels: S y labels with unit, one per column.
+        levels: the central levels p of the bands, each in (0, 1).
         horizontal: optionally (error (n,), sigma (n,)): a last panel with the horizontal
             distance of the truth from the center [m] and the radius that holds p of a
             circular 2-D Gaussian of per-axis std sigma, ``sigma sqrt(-2 ln(1 - p))``.
@@ -595,9 +610,13 @@ def plot_rollout_coverage(path: PathLike, horizons_s: np.ndarray,
     (`controls`) are labelled so.
 
     Args:
+        path: the PNG written.
         horizons_s: (K,) horizons [s].
         coverage: ``{subset: {group: {"raw": (K,), "calibrated": (K,)}}}`` (calibrated
             optional); every subset names the same groups.
+        nominal: the nominal coverage level, drawn grey.
+        controls: the diagnostic control subsets, labelled "(control)".
+        title: the figure title.
     """
     h = _arr(horizons_s, "horizons_s", 1)
     if not coverage:

@@ -151,6 +151,12 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
 
     Args:
         p: the key prefix (``"<subset>/"``).
+        m: the rollouts' moments.
+        dt: sample period [s].
+        horizons_s: horizons [s]; those beyond the rollouts are left out.
+        coverage: nominal level of the central Gaussian intervals.
+        state_std: (12,) training std per state: the ``dynamic`` group's widths and scores
+            are divided by it (mixed units).
         scale: per fitted horizon and state (len(horizons_s), 12) the calibration scale;
             None: raw intervals.
         tag: the key suffix after the metric name (``"_cal"`` for calibrated ones).
@@ -200,6 +206,9 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
 
     Args:
         m: the val rollouts' moments (never test or OOD).
+        dt: sample period [s].
+        horizons_s: the horizons fitted [s].
+        coverage: nominal level of the central Gaussian intervals.
         fitted_on: what the fit saw (subset, episode ids, starts, particles), stored with it.
 
     Returns:

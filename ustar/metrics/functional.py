@@ -210,8 +210,12 @@ def _coverage_update(preds: Tensor, std: Tensor, target: Tensor, zs: Tensor,
     """Targets covered at each nominal level (long, (L,)) and the number of targets (long).
 
     Args:
+        preds: predicted means, shape (..., C).
+        std: predicted standard deviations, same shape.
+        target: targets, same shape.
         zs: (L,) half-widths ``z`` of the central intervals, one per nominal level, in
             units of `std`; or (L, C), one per level and channel (a calibrated interval).
+        validate: check that `std` is positive and finite.
     """
     _check_same_shape(preds, std, target)
     if validate:
@@ -258,6 +262,10 @@ def coverage_curve(preds: Tensor, std: Tensor, target: Tensor, levels: Sequence[
     """Nominal and observed coverage of central Gaussian intervals (reliability diagram).
 
     Args:
+        preds: predicted means, shape (..., C).
+        std: predicted standard deviations, same shape.
+        target: targets, same shape.
+        levels: the L nominal coverage levels, each in (0, 1).
         factors: optional (L, C) multipliers of `std` per level and channel: the level-c
             interval of channel j is ``μ ± z_c·factors[c, j]·σ`` (a post-hoc calibration,
             `ustar.eval.calibration`); None: 1.

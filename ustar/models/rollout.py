@@ -43,7 +43,8 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     Args:
         net: maps (states (B,H,12), controls (B,H,4), wind (B,H,3)) to a Prediction.
         states: the warm-start history (B, H, 12).
-        controls, wind: the record from the first history sample on, (B, >= H+steps-1, .).
+        controls: (B, >= H+steps-1, 4) the record from the first history sample on.
+        wind: (B, >= H+steps-1, 3) the record from the first history sample on.
         steps: number of predicted samples.
         keep: names of extras to stack (e.g. ``("gate",)``); ``std`` is kept when present.
         generator: None feeds the mean back (the deterministic rollout). Given, each row
@@ -119,7 +120,11 @@ def sample_rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tenso
     """Trajectory sampling: `particles` sampled rollouts per start, in one batch.
 
     Args:
-        net, states, controls, wind, steps: as for `rollout` (B starts).
+        net: as for `rollout`.
+        states: as for `rollout` (B starts).
+        controls: as for `rollout`.
+        wind: as for `rollout`.
+        steps: as for `rollout`.
         particles: N, the sampled trajectories per start.
         generator: the source of every draw (seeded by the caller: same seed, same samples).
 

@@ -261,7 +261,8 @@ def lag_offsets(s: np.ndarray, d_target: np.ndarray, half: float, ca: float, cb:
         s: (T,) direction of the ideal hysteresis input.
         d_target: (T,) its change at each step [rad].
         half: half the hysteresis width [rad].
-        ca, cb: the lag's Tustin coefficients.
+        ca: the lag's Tustin coefficient of its input (ca in z above).
+        cb: the lag's Tustin coefficient of its output (cb in z above).
         settle_tol_rad: largest |d_target| at which the one-step deadbeat is taken.
     """
     e = s * half

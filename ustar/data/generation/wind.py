@@ -15,8 +15,12 @@ def ou_wind(mu: np.ndarray, sigma: np.ndarray, tau: float, dt: float, n: int,
     for any dt.
 
     Args:
-        mu: (3,) mean [m/s]; sigma: (3,) stationary sd [m/s]; tau: correlation time [s].
-        dt: sample period [s]; n: number of samples.
+        mu: (3,) mean [m/s].
+        sigma: (3,) stationary sd [m/s].
+        tau: correlation time [s].
+        dt: sample period [s].
+        n: number of samples.
+        rng: the source of the shocks n[k].
 
     Returns:
         (n, 3) wind [m/s], NED (the direction the air moves to).

@@ -156,7 +156,8 @@ def on_grid(series: Mapping[str, Series], at: Mapping[str, Resampled], grid: np.
         series: the cleaned topics by key.
         at: each topic's `resample` onto `grid`.
         grid: the ticks.
-        servo, motor: the actuator array fields (N, n) of the servo and motor topics.
+        servo: the actuator array field (N, n) of the servo topic.
+        motor: the actuator array field (N, n) of the motor topic.
         motors: indices of the propulsion motors in `motor`.
         wind_fields: the north and east wind fields of the wind topic.
     """

@@ -37,7 +37,8 @@ def invalid_ticks(series: Mapping[str, Series], at: Mapping[str, Resampled], sig
     """Why each tick is unusable, and where a reset starts a new run.
 
     Args:
-        series: the cleaned topics by key; `at`: their resampling onto the ticks.
+        series: the cleaned topics by key.
+        at: their resampling onto the ticks.
         sig: the signals at the ticks.
         servo_channels: the servo channels the mapping uses (only these must be finite).
         validity_flags: ``vehicle_local_position`` flags that must be true.
@@ -128,7 +129,8 @@ def cut_segment(ch: Channels, a: int, b: int, position: str,
 
     Args:
         ch: the channels at every tick.
-        a, b: the run.
+        a: the run's first tick.
+        b: the tick after the run's last.
         position: ``logged`` (the estimator's position) or ``integrated`` (trapezoid of the
             NED velocity, as the simulated episodes).
         params: the segment's ``Episode.params``.
