@@ -290,7 +290,7 @@ def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None
     # a bare checkpoint (no run folder to name its variant) is refused by its weights
     bare = tmp_path / "bare.ckpt"
     bare.write_bytes((tmp_path / "e2/checkpoints/last.ckpt").read_bytes())
-    with pytest.raises(ConfigError, match="does not match.*start from a E7 run"):
+    with pytest.raises(ConfigError, match=r"does not match.*start from a E7 run"):
         run(cfg("experiment=E8", f"init_from={bare}",
                 "schedule.stages.0.horizon=20", f"paths.output_dir={tmp_path / 'e8'}"))
 
