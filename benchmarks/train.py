@@ -1,5 +1,6 @@
-"""Training throughput: window against stateful encoder, Lightning against plain, and
-full-protocol estimates from measured per-stage epoch times.
+"""Training throughput: window vs stateful encoder, Lightning vs plain, full-protocol estimates.
+
+The full-protocol estimates come from measured per-stage epoch times.
 
 1. Time per optimiser step of E5 (window GRU encoder) and E5s (stateful GRU encoder,
    model/encoder=gru_stateful) at rollout horizons 1, 3, 8, 50 and 250 (batch 256; the
@@ -52,12 +53,17 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
 def compose_experiment(experiment: str):
+    """The budget=full training config of `experiment`."""
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return compose("train", overrides=[f"experiment={experiment}", "budget=full",
                                            "paths.output_dir=/tmp"])
 
 
 def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
+    """A fresh `experiment` module normalised on `dm`, with training horizon `horizon`.
+
+    Its loss is the one-step mse at horizon 1, else the rollout loss.
+    """
     cfg = compose_experiment(experiment)
     module: DynamicsModule = build(cfg.model)
     assert dm.stats is not None
@@ -98,6 +104,7 @@ class BatchList(Dataset):
 
 
 def loader_of(batches: list) -> DataLoader:
+    """A DataLoader that yields the prepared `batches` as they are."""
     return DataLoader(BatchList(batches), batch_size=None, collate_fn=identity_collate)
 
 
@@ -105,9 +112,11 @@ class EpochTimer(L.Callback):
     """Times the training epoch itself (the per-step loop), not Trainer set-up and teardown."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Start the clock."""
         self.start = time.perf_counter()
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Stop the clock: `seconds` of the epoch."""
         self.seconds = time.perf_counter() - self.start
 
 
@@ -125,9 +134,11 @@ def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> tuple[
 
 def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], steps: int,
                   long_steps: int) -> dict[int, dict[str, float]]:
-    """Seconds per optimiser step of E5 and E5s at each horizon (rollout loss; one-step mse
-    at horizon 1). Horizons >= 50 take `long_steps` steps and no warm-up step (the shorter
-    horizons have warmed allocator and threads)."""
+    """Seconds per optimiser step of E5 and E5s at each horizon.
+
+    Rollout loss; one-step mse at horizon 1. Horizons >= 50 take `long_steps` steps and no
+    warm-up step (the shorter horizons have warmed allocator and threads).
+    """
     out: dict[int, dict[str, float]] = {}
     for horizon in horizons:
         n = steps if horizon < 50 else long_steps
@@ -160,8 +171,11 @@ def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: in
 
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
                   batch_size: int, full: dict) -> float:
-    """Seconds of a budget=full training run of `experiment`: per stage, measured seconds per
-    training step x full training batches per epoch + the validation pass, x epochs."""
+    """Seconds of a budget=full training run of `experiment`, estimated from measured step times.
+
+    Per stage: measured seconds per training step x full training batches per epoch + the
+    validation pass, x epochs.
+    """
     cfg = compose_experiment(experiment)
     stages = [dict(s) for s in cfg.schedule.stages]
     schedule = StageSchedule(stages, float(cfg.budget.epoch_scale))

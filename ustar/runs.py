@@ -128,8 +128,11 @@ def is_run_folder(path: PathLike) -> bool:
 
 
 def is_finished(path: PathLike) -> bool:
-    """Whether training finished: ``metrics.json`` is written after fit, so ``last.ckpt``
-    alone may be a crashed or still-running run's."""
+    """Whether training finished.
+
+    ``metrics.json`` is written after fit, so ``last.ckpt`` alone may be a crashed or
+    still-running run's.
+    """
     p = Path(path)
     return (p / LAST_CHECKPOINT).is_file() and (p / METRICS_FILE).is_file()
 
@@ -222,6 +225,7 @@ class RunRecord:
 
 
 def variant_key(name: str) -> tuple[Any, ...]:
+    """Sort key of a variant name: its digit runs compare as numbers."""
     # natural order: E2 < E10
     return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name))
 

@@ -95,8 +95,11 @@ def _summary(values: Sequence[float], confidence: float) -> SeedSummary:
 
 def _seed_pairs(table: dict[str, dict[int, float]], v: str, ref: str,
                 fixed: set[str]) -> list[float]:
-    """Per-seed differences ``v - ref``: on the seeds both have, or, where one side is a
-    fixed (deterministic, one-run) variant, its one value against every seed of the other."""
+    """Per-seed differences ``v - ref``, paired on seeds or against a fixed variant's one value.
+
+    On the seeds both have, or, where one side is a fixed (deterministic, one-run) variant, its
+    one value against every seed of the other.
+    """
     a, b = table.get(v, {}), table.get(ref, {})
     if not a or not b:
         return []
@@ -128,8 +131,11 @@ def _number(text: str | None) -> float:
 
 def _episode_matrices(runs: Sequence[Any], per_episode: dict[Path, dict], metric: str
                       ) -> tuple[list[int], dict[str, np.ndarray]]:
-    """{variant: (seeds, episodes) per-episode values of `metric`} on the episodes every
-    run with that column has (``<subset>/<column>`` -> column of the subset's rows)."""
+    """{variant: (seeds, episodes) per-episode values of `metric`} on their common episodes.
+
+    The episodes are those every run with that column has (``<subset>/<column>`` -> column of
+    the subset's rows).
+    """
     if "/" not in metric:
         return [], {}
     subset, column = metric.split("/", 1)
@@ -169,7 +175,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
             the physics prior).
         deterministic: variants that do not depend on the seed (untrained); one run of
             such a variant stands for every seed (module docstring).
-        bootstrap_resamples, bootstrap_seed: the episode bootstrap's resamples and seed.
+        bootstrap_resamples: the episode bootstrap's number of resamples.
+        bootstrap_seed: the episode bootstrap's seed.
         confidence: level of the Student t intervals (SPEC §4: 0.95).
         representative_seed: seed of Table 9 and Figure 12 (the paper's 42); if no run has
             it, the smallest evaluated seed is used.

@@ -263,8 +263,10 @@ def save_calibration(run_dir: str | Path, cal: Calibration) -> Path:
 
 # --------------------------------------------------------------------------- fitting
 def _episode_weights(episode_index: np.ndarray) -> np.ndarray:
-    """Weight 1 / (episodes * windows of its episode) per window: each episode sums to
-    1 / episodes, so long episodes do not outweigh short ones."""
+    """Weight 1 / (episodes * windows of its episode) per window.
+
+    Each episode sums to 1 / episodes, so long episodes do not outweigh short ones.
+    """
     _, inverse, counts = np.unique(episode_index, return_inverse=True, return_counts=True)
     return 1.0 / (len(counts) * counts[inverse])
 
@@ -282,7 +284,8 @@ def fit_one_step(err: np.ndarray, std: np.ndarray, episode_index: np.ndarray, me
     """Fit a per-state one-step calibration from val errors (module docstring).
 
     Args:
-        err: (N, 12) errors mean - target, any units; std: (N, 12) predicted std, same units.
+        err: (N, 12) errors mean - target, any units.
+        std: (N, 12) predicted std, same units.
         episode_index: (N,) the episode of each window (for the episode weighting).
         method: "scale" or "conformal".
         levels: nominal levels the conformal quantiles are fitted at.

@@ -146,9 +146,11 @@ def plot_grouped_rmse(path: PathLike, rmse: Mapping[str, Mapping[str, float]],
     """Fig. 5: one bar panel per state group (each in its unit), bars per subset.
 
     Args:
+        path: the PNG written.
         rmse: ``{subset: {group: value}}``, e.g. ``{"test": {"velocity_mps": 0.1, ...}}``;
             a group of `ustar.types.STATE_GROUPS` gets its unit on the y axis.
         controls: subsets drawn hatched and labelled "(control)" (the diagnostic controls).
+        title: the figure title.
     """
     if not rmse:
         raise ValueError("plot_grouped_rmse needs at least one subset")
@@ -235,8 +237,9 @@ def plot_maneuver_segment(path: PathLike, t: np.ndarray, truth: np.ndarray,
 
 def plot_trajectory(path: PathLike, t: np.ndarray, truth_ned: np.ndarray,
                     rollout_ned: np.ndarray, title: str = "") -> Figure:
-    """Fig. 8: the trajectory as a top view (east, north; equal scales) and the altitude
-    (= -down) over time, truth vs rollout.
+    """Fig. 8: the trajectory as a top view and the altitude over time, truth vs rollout.
+
+    The top view plots east, north with equal scales; the altitude is -down.
 
     Two panels, not one 3-D plot: an episode climbs or sinks tens of metres while it
     flies kilometres, so a 3-D box flattens the altitude to nothing.
@@ -371,10 +374,12 @@ def plot_reliability_groups(path: PathLike, nominal: np.ndarray,
     """Reliability diagrams per state group (one panel each), raw and calibrated intervals.
 
     Args:
+        path: the PNG written.
         nominal: (L,) nominal levels.
         curves: ``{intervals: {group: observed (L,)}}``, e.g. ``{"raw": ...,
             "calibrated": ...}``; every entry names the same groups. Each panel's title
             gives the observed coverage at the highest nominal level per curve.
+        title: the figure title.
     """
     c = _arr(nominal, "nominal", 1)
     if not curves:
@@ -415,7 +420,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
                             units: Mapping[str, str] | None = None,
                             outlier_ratio: float | None = 3.0,
                             title: str = "Variant comparison") -> Figure:
-    """Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
+    r"""Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
 
     Bars start at zero so that their lengths compare. A bar above `outlier_ratio` times
     the panel's median is cut at the top of the axis (marked by a zigzag, its value
@@ -423,11 +428,15 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
     None draws every bar in full.
 
     Args:
+        path: the PNG written.
         variants: V variant names (bar order).
         metrics: ``{panel title: (V,) values}``.
         runtime_ms: (V,) runtimes in ms, drawn as the last panel, or None.
         labels: V tick labels (e.g. ``"E5\nphysics+GRU"``); default: `variants`.
         units: ``{panel title: unit}`` for the y labels.
+        outlier_ratio: bars above this multiple of their panel's median are cut (see above);
+            None: none.
+        title: the figure title.
     """
     panels = dict(metrics)
     units = dict(units or {})
@@ -507,9 +516,11 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
 
     Args:
+        path: the PNG written.
         variants: V variant names.
         panels: ``{metric: (mean, ci_low, ci_high)}``, each (V,).
         units: ``{metric: unit}`` for the y labels.
+        title: the figure title.
     """
     if not panels:
         raise ValueError("plot_seed_intervals needs at least one metric")
@@ -536,12 +547,18 @@ def plot_rollout_fan(path: PathLike, t: np.ndarray, truth: np.ndarray, center: n
                      std: np.ndarray, labels: Sequence[str], levels: Sequence[float],
                      horizontal: tuple[np.ndarray, np.ndarray] | None = None,
                      title: str = "") -> Figure:
-    """Fig. 15: a rollout's fan chart, the truth inside the central bands of its
-    predictive distribution (``center ± z_p std`` for each level p of `levels`).
+    """Fig. 15: a rollout's fan chart, the truth inside the central bands of its predictive law.
+
+    The bands are ``center ± z_p std`` for each level p of `levels`.
 
     Args:
+        path: the PNG written.
         t: (n,) time since the rollout's start [s].
-        truth, center, std: (n, S), one panel per column, `labels` its y label with unit.
+        truth: (n, S) the true states, one panel per column.
+        center: (n, S) the predictive distribution's center.
+        std: (n, S) its std.
+        labels: S y labels with unit, one per column.
+        levels: the central levels p of the bands, each in (0, 1).
         horizontal: optionally (error (n,), sigma (n,)): a last panel with the horizontal
             distance of the truth from the center [m] and the radius that holds p of a
             circular 2-D Gaussian of per-axis std sigma, ``sigma sqrt(-2 ln(1 - p))``.
@@ -587,14 +604,19 @@ def plot_rollout_coverage(path: PathLike, horizons_s: np.ndarray,
                           coverage: Mapping[str, Mapping[str, Mapping[str, np.ndarray]]],
                           nominal: float, controls: Sequence[str] = (),
                           title: str = "Rollout interval coverage against horizon") -> Figure:
-    """Fig. 16: rollout PICP against horizon, one panel per group, one colour per subset;
-    calibrated solid, raw dashed, the nominal level grey. Diagnostic control subsets
+    """Fig. 16: rollout PICP against horizon, one panel per group, one colour per subset.
+
+    Calibrated solid, raw dashed, the nominal level grey. Diagnostic control subsets
     (`controls`) are labelled so.
 
     Args:
+        path: the PNG written.
         horizons_s: (K,) horizons [s].
         coverage: ``{subset: {group: {"raw": (K,), "calibrated": (K,)}}}`` (calibrated
             optional); every subset names the same groups.
+        nominal: the nominal coverage level, drawn grey.
+        controls: the diagnostic control subsets, labelled "(control)".
+        title: the figure title.
     """
     h = _arr(horizons_s, "horizons_s", 1)
     if not coverage:

@@ -91,10 +91,11 @@ def metric_unit(metric: str) -> str:
 
 
 def variant_label(record: RunRecord) -> str:
-    """A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", from the run's config as
-    `find_runs` read it (``model.net``: physics prior, encoder, gate, uncertainty head;
-    ``init_from``: fine-tuned from another run). Only the variant name if the config
-    says nothing about the network.
+    r"""A short tick label, e.g. "E5\nphys+GRU\n+gate+σ", from the run's config.
+
+    The config as `find_runs` read it (``model.net``: physics prior, encoder, gate, uncertainty
+    head; ``init_from``: fine-tuned from another run). Only the variant name if the config says
+    nothing about the network.
     """
     net = record.net
     core = ["phys"] if net.get("physics") else []
@@ -242,8 +243,10 @@ def _horizons(keys: Sequence[str], prefix: str) -> list[str]:
 
 def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
                  n_runs: Mapping[str, int]) -> list[str]:
-    """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per
-    variant; columns (name, header)."""
+    """Seed means of summary.md's extra keys (``<TABLE_SUBSET>/<name>``), one row per variant.
+
+    Columns (name, header).
+    """
     extra, fixed = res["extra"], set(res["fixed"])
     names = [(k, h) for k, h in names if f"{TABLE_SUBSET}/{k}" in extra]
     if not names:
@@ -256,6 +259,11 @@ def _extra_table(res: Mapping[str, Any], names: Sequence[tuple[str, str]],
 def summary_markdown(base: Path, res: Mapping[str, Any], metrics: Sequence[str], reference: str,
               confidence: float, n_runs: Mapping[str, int],
               by_key: Mapping[tuple[str, int], RunRecord], baseline: str = "E1") -> str:
+    """The text of ``summary.md`` for the aggregation `res` of the runs below `base`.
+
+    Tables 9 and 10, the horizon, survival and position tables, paired differences against
+    `reference` and `baseline`, the best variant per seed, the code commits and the skipped runs.
+    """
     variants, seeds = res["variants"], res["seeds"]
     summary, differences, best = res["summary"], res["differences"], res["best"]
     rep = res["representative_seed"]

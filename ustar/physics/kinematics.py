@@ -62,7 +62,8 @@ def _gather_plan(which: tuple[str, ...], x: Tensor) -> tuple[Tensor, Tensor]:
     """Basis positions (factor 3, term 2, entry 9 n) and second-term signs for `which`.
 
     Cached per device and dtype, and apart for inference mode (whose tensors autograd
-    refuses)."""
+    refuses).
+    """
     key = (which, x.device, x.dtype, torch.is_inference_mode_enabled())
     plan = _GATHER_CACHE.get(key)
     if plan is None:
@@ -88,8 +89,10 @@ def _basis(euler: Tensor, with_ict: bool) -> Tensor:
 
 
 def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
-    """Stacked attitude matrices at `euler`: any of ``"R"`` (body to NED), ``"RT"`` (NED to
-    body) and ``"E"`` (body rates to Euler-angle rates, singular at theta = ±90 deg).
+    """Stacked attitude matrices at `euler`: any of ``"R"``, ``"RT"`` and ``"E"``.
+
+    ``"R"`` body to NED, ``"RT"`` NED to body, ``"E"`` body rates to Euler-angle rates
+    (singular at theta = ±90 deg).
 
     Args:
         euler: (phi, theta, psi) [rad].
