@@ -239,8 +239,11 @@ def test_logged_dataset_uses_its_own_estimates() -> None:
 
 def test_an_observed_runs_calibration_is_fitted_on_observed_val_inputs(
         cfg, tmp_path: Path, settings) -> None:
-    """The one-step calibration of a run trained on observed states is fitted on val with
-    observed inputs (as the model is used), says so, and an older clean fit is refitted."""
+    """An observed-input run's calibration is fitted on observed val inputs.
+
+    That is how the model is used; the file and metrics say so, and an older fit on clean
+    inputs is refitted.
+    """
     from tests.test_data_hardening import rewrite_episode
     from ustar.eval.calibration import calibration_path, fit_levels, fit_one_step, val_errors
     from ustar.runs import load_run

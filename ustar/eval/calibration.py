@@ -340,8 +340,11 @@ def check_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
 def val_errors(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
                batch_size: int, inputs: InputModes | None = None, seed: int = 0
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One-step errors (N, 12), std (N, 12) and episode index (N,) of every val window, the
-    history holding `inputs` (None: clean; `seed`: the dataset's, for the wind estimate)."""
+    """One-step errors (N, 12), std (N, 12) and episode index (N,) of every val window.
+
+    The history holds `inputs` (None: clean states and true wind); `seed` is the dataset's,
+    for the wind estimate.
+    """
     from ustar.eval.evaluate import one_step_predictions
 
     pred = one_step_predictions(net, episodes, history, batch_size, inputs, seed)
