@@ -143,6 +143,35 @@ def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path
     assert "train_shuffle_state" in resumed["FlightDataModule"]
 
 
+def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: Path) -> None:
+    """trainer=ddp (gloo, 2 spawned CPU processes) trains what one process trains.
+
+    E5's six stages (7 epochs) of three batches of 8 (4 per rank), so the stage schedule's
+    freezing runs under DDP too; then a DDP run cut after 9 steps and resumed ends with the
+    uncut run's weights.
+    """
+    common = ("experiment=E5", "budget.epoch_scale=0.02", "data.batch_size=8",
+              "budget.limit_train_batches=3", "torch_threads=1")
+    ddp = ("trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2")
+    one = run(cfg(*common, f"paths.output_dir={tmp_path / 'one'}"))
+    two = run(cfg(*common, *ddp, f"paths.output_dir={tmp_path / 'two'}"))
+    single = torch.load(tmp_path / "one/checkpoints/last.ckpt", weights_only=True)
+    shared = torch.load(tmp_path / "two/checkpoints/last.ckpt", weights_only=True)
+    assert single["global_step"] == shared["global_step"] == 21  # 7 epochs x 3 batches
+    for k, v in single["state_dict"].items():
+        torch.testing.assert_close(shared["state_dict"][k], v, rtol=1e-4, atol=1e-6)
+    for key in ("val/one_step_rmse", "test/one_step_rmse", "test/one_step_nll"):
+        assert two[key] == pytest.approx(one[key], rel=1e-4), key
+    run(cfg(*common, *ddp, f"paths.output_dir={tmp_path / 'cut'}", "trainer.max_steps=9"))
+    cut = tmp_path / "cut/checkpoints/last.ckpt"
+    assert torch.load(cut, weights_only=True)["global_step"] == 9
+    run(cfg(*common, *ddp, f"paths.output_dir={tmp_path / 'resumed'}", f"ckpt_path={cut}"))
+    resumed = torch.load(tmp_path / "resumed/checkpoints/last.ckpt", weights_only=True)
+    assert resumed["global_step"] == 21
+    for k, v in shared["state_dict"].items():
+        torch.testing.assert_close(resumed["state_dict"][k], v, rtol=1e-5, atol=1e-7)
+
+
 def test_checkpoint_reloads_with_weights_only_and_predicts_the_same(cfg, tiny_root) -> None:
     from ustar.data.datamodule import FlightDataModule
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -348,7 +349,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
-    torch.set_num_threads(thread_count(cfg.get("torch_threads")))
+    threads = thread_count(cfg.get("torch_threads"))
+    torch.set_num_threads(threads)
+    if isinstance(cfg.trainer.get("devices"), int) and cfg.trainer.devices > 1:  # DDP spawns
+        os.environ["OMP_NUM_THREADS"] = str(threads)
     L.seed_everything(int(cfg.seed), workers=True)
     datamodule = make_datamodule(cfg, plan.horizon)
     module: DynamicsModule = build(cfg.model)
@@ -380,6 +384,13 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         trainer.strategy.connect(module)
         trainer.save_checkpoint(out / runs.LAST_CHECKPOINT, weights_only=True)
     metrics: dict[str, Any] = {}
+    if trainer.world_size > 1:  # DDP trained in spawned processes: score their final model
+        final = runs.read_checkpoint(out / runs.LAST_CHECKPOINT)  # here, in this one process
+        module = build(cfg.model)  # a fresh module: the spawn left this one's state behind
+        module.load_state_dict(final["state_dict"])
+        if schedule is not None:  # the last stage's settings, as one process ends with them
+            schedule.apply(module, schedule.total_epochs - 1)
+        trainer = build({**trainer_spec, "devices": 1, "strategy": "auto"}, logger=False)
     # one-step scores of the final model on the whole val split (logged under val/, as during
     # training) and on the test split (test/: reported, never selected on)
     trainer.limit_val_batches = trainer.limit_test_batches

@@ -12,13 +12,13 @@ uninterrupted one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import BatchSampler, DataLoader, RandomSampler, Sampler
 
 from ustar.data.episodes import (
     MANIFEST,
@@ -34,6 +34,30 @@ from ustar.data.windows import WindowDataset, identity_collate
 
 EVAL_SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay", "ood_noise")
 SHUFFLE_KEY = "train_shuffle_state"  # in the checkpoint's datamodule state
+
+
+class ShardedBatchSampler(Sampler[list[int]]):
+    """Each rank's share of the single-process batches (DDP, ``trainer=ddp``).
+
+    Every rank draws the same shuffled global batches as one process would (the same
+    `RandomSampler` on the same seeded stream) and keeps its contiguous slice of each. With
+    equal slices, DDP's gradient average is the single-process gradient of the same batch,
+    so ``trainer=ddp`` with ``data.batch_size`` B trains what one process with B would.
+    """
+
+    def __init__(self, n: int, batch_size: int, generator: torch.Generator, rank: int,
+                 world: int) -> None:
+        self.batches = BatchSampler(RandomSampler(range(n), generator=generator),
+                                    batch_size, drop_last=False)
+        self.rank, self.world = rank, world
+
+    def __iter__(self) -> Iterator[list[int]]:
+        for batch in self.batches:
+            size = -(-len(batch) // self.world)  # ceil: the last rank may get fewer
+            yield batch[self.rank * size:(self.rank + 1) * size]
+
+    def __len__(self) -> int:
+        return len(self.batches)
 
 
 class FlightDataModule(L.LightningDataModule):
@@ -152,13 +176,21 @@ class FlightDataModule(L.LightningDataModule):
                           persistent_workers=self.num_workers > 0 and shuffle is None)
 
     def train_dataloader(self) -> DataLoader:
-        """Shuffled training windows with `horizon` targets."""
+        """Shuffled training windows with `horizon` targets (under DDP: this rank's share)."""
         self._shuffle = torch.Generator().manual_seed(self.seed)
         if self._resume_shuffle is not None:  # continue where the checkpointed run stopped
             self._shuffle.set_state(self._resume_shuffle)
             self._resume_shuffle = None
-        return self._loader(self.windows("train", self.horizon, self.train_stride),
-                            self._shuffle)
+        data = self.windows("train", self.horizon, self.train_stride)
+        trainer = getattr(self, "trainer", None)
+        world = 1 if trainer is None else int(trainer.world_size)
+        if world == 1:
+            return self._loader(data, self._shuffle)
+        sampler = ShardedBatchSampler(len(data), self.batch_size, self._shuffle,
+                                      int(trainer.global_rank), world)
+        return DataLoader(data, batch_sampler=sampler, generator=self._shuffle,
+                          collate_fn=identity_collate,  # type: ignore[arg-type]
+                          num_workers=self.num_workers)
 
     def val_dataloader(self) -> DataLoader:
         """One-step validation windows."""
