@@ -174,9 +174,9 @@ def test_run_is_calibrated_on_val_only_and_eval_applies_or_refits(cfg, tiny_root
     fitted: list[tuple[str, int]] = []
     real = calib.val_errors
 
-    def spy(net, episodes, history, batch_size):  # which windows the fit reads
+    def spy(net, episodes, history, batch_size, *inputs):  # which windows the fit reads
         fitted.extend((e.subset, e.id) for e in episodes)
-        return real(net, episodes, history, batch_size)
+        return real(net, episodes, history, batch_size, *inputs)
 
     monkeypatch.setattr(calib, "val_errors", spy)
     run_dir = tmp_path / "run"
