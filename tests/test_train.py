@@ -172,6 +172,38 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
         torch.testing.assert_close(resumed["state_dict"][k], v, rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize(("n", "batch", "world"), [(37, 8, 2), (37, 8, 4), (17, 6, 3),
+                                                   (9, 4, 4), (16, 8, 2)])
+def test_ddp_shards_are_equal_slices_of_the_single_process_batches(n: int, batch: int,
+                                                                   world: int) -> None:
+    """Every rank gets an equal, non-empty slice of each single-process batch; together
+    they are that batch (the last partial one less its len % world windows).
+    """
+    from torch.utils.data import BatchSampler, RandomSampler
+
+    from ustar.data.datamodule import ShardedBatchSampler
+
+    one = list(BatchSampler(RandomSampler(range(n), generator=torch.Generator().manual_seed(3)),
+                            batch, drop_last=False))
+    ranks = [list(ShardedBatchSampler(n, batch, torch.Generator().manual_seed(3), r, world))
+             for r in range(world)]
+    assert all(len(r) == len(ranks[0]) == len(ShardedBatchSampler(
+        n, batch, torch.Generator(), 0, world)) for r in ranks)
+    kept = [b for b in one if len(b) >= world]
+    for i, whole in enumerate(kept):
+        shares = [r[i] for r in ranks]
+        assert len({len(x) for x in shares}) == 1 and shares[0]
+        joined = [j for x in shares for j in x]
+        assert joined == whole[:len(whole) // world * world]
+
+
+def test_ddp_refuses_a_batch_that_does_not_split_evenly(cfg) -> None:
+    with pytest.raises(ConfigError, match=r"data.batch_size=10 does not divide by "
+                                          r"trainer.devices=4.*use data.batch_size=8"):
+        validate(cfg("experiment=E2", "trainer=ddp", "trainer.accelerator=cpu",
+                     "trainer.devices=4", "data.batch_size=10"))
+
+
 def test_checkpoint_reloads_with_weights_only_and_predicts_the_same(cfg, tiny_root) -> None:
     from ustar.data.datamodule import FlightDataModule
 
@@ -313,7 +345,8 @@ def test_e8_sweep_finds_the_e7_run_of_its_own_seed(cfg, tmp_path: Path) -> None:
 
 def test_e8_refuses_a_checkpoint_of_another_variant(cfg, tmp_path: Path) -> None:
     run(cfg("experiment=E2", f"paths.output_dir={tmp_path / 'e2'}"))
-    with pytest.raises(ConfigError, match="is a E2 run; this experiment starts from a trained E7"):
+    with pytest.raises(ConfigError,
+                       match="is a run of E2; this experiment starts from a trained E7"):
         validate(cfg("experiment=E8", f"init_from={tmp_path / 'e2'}",
                      "schedule.stages.0.horizon=20", f"paths.output_dir={tmp_path / 'e8'}"))
     # a bare checkpoint (no run folder to name its variant) is refused by its weights
@@ -329,7 +362,8 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     with pytest.raises(ConfigError, match="starts from a trained E5 run: train it first"):
         validate(cfg("experiment=E9"))
     run(cfg("experiment=E4", f"paths.output_dir={tmp_path / 'e4'}"))
-    with pytest.raises(ConfigError, match="is a E4 run; this experiment starts from a trained E5"):
+    with pytest.raises(ConfigError,
+                       match="is a run of E4; this experiment starts from a trained E5"):
         validate(cfg("experiment=E9", f"init_from={tmp_path / 'e4'}"))
     run(cfg("experiment=E5", "budget.epoch_scale=0.05", f"paths.output_dir={tmp_path / 'e5'}"))
     e9 = cfg("experiment=E9", f"init_from={tmp_path / 'e5'}", "schedule.stages.0.horizon=20",
@@ -337,6 +371,17 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     plan = validate(e9)
     assert plan.init == tmp_path / "e5/checkpoints/last.ckpt"
     assert [s["horizon"] for s in plan.schedule.stages] == [20]
+    from ustar.cli.train import load_weights
+
+    module = build(e9.model)
+    load_weights(module, plan.init, "E5")  # what run() starts from: E5's weights, all of them
+    e5_state = torch.load(plan.init, weights_only=True)["state_dict"]
+    for k, v in module.state_dict().items():
+        torch.testing.assert_close(v, e5_state[k])
+    # the prior's (scaled) buffers come with the weights: another fidelity is refused
+    with pytest.raises(ConfigError, match=r"trained with fidelity=exact.*asks for fidelity=coarse"):
+        validate(cfg("experiment=E9", f"init_from={tmp_path / 'e5'}", "fidelity=coarse",
+                     "schedule.stages.0.horizon=20"))
     metrics = run(e9)
     assert metrics["run/init_from"] == str(plan.init)
     assert metrics["test/one_step_rmse"] > 0 and "test/one_step_picp95" in metrics

@@ -5,12 +5,14 @@ Kept apart from the Hydra entry point so tests call `run(cfg)` on a composed con
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import logging
 import math
 import os
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,9 +66,13 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
         found = checkpoint_file(p, "init_from")
         variant = runs.checkpoint_variant(found)
         if required is not None and variant is not None and variant != required:
-            raise ConfigError(f"init_from={path} is a {variant} run; this experiment starts "
-                              f"from a trained {required} run (python train.py "
+            raise ConfigError(f"init_from={path} is a run of {variant}; this experiment "
+                              f"starts from a trained {required} run (python train.py "
                               f"experiment={required}): pass its run folder or checkpoint")
+        if p.is_dir() and not runs.is_finished(p):
+            raise ConfigError(f"init_from={path}: its training did not finish (no "
+                              f"{runs.METRICS_FILE}); finish it with ckpt_path={path}, or "
+                              "pass a finished run")
         return found
     try:
         found = [r for r in runs.find_runs(p, unique=False) if r.variant == required]
@@ -84,6 +90,27 @@ def init_checkpoint(path: str | Path, required: str | None, seed: int) -> Path:
             f"train `python train.py experiment={required} seed={seed}` into it, or pass "
             "one run folder or checkpoint")
     return checkpoint_file(match[0].folder, "init_from")
+
+
+def check_init_fidelity(init: Path, cfg: DictConfig) -> None:
+    """The run to start from has this run's prior fidelity (its prior's buffers are loaded).
+
+    The scaled coefficients and inertia live in the prior's buffers, so a checkpoint of
+    another fidelity would silently replace this run's prior with its own.
+    """
+    from ustar.physics.rigid_body import fidelity_scales
+
+    def level(physics: Any) -> tuple[str, dict[str, float]]:
+        spec = physics.get("fidelity") if isinstance(physics, dict) else None
+        return str((spec or {}).get("name", "exact")), fidelity_scales(spec)
+
+    stored = runs.read_checkpoint(init).get("hyper_parameters", {}).get("net") or {}
+    theirs, ours = level(stored.get("physics")), level(to_plain(cfg.model.net.get("physics")))
+    if theirs[1] != ours[1]:
+        raise ConfigError(f"init_from={cfg.init_from} was trained with fidelity={theirs[0]} "
+                          f"{theirs[1]}, this run asks for fidelity={ours[0]} {ours[1]}: pass "
+                          f"fidelity={theirs[0]}, or start from a run trained with "
+                          f"fidelity={ours[0]}")
 
 
 def make_schedule(cfg: DictConfig) -> StageSchedule | None:
@@ -229,7 +256,8 @@ def validate(cfg: DictConfig) -> Plan:
     if physics is not None and physics.get("_target_") is None and "fidelity" in physics:
         raise ConfigError(f"fidelity={physics.fidelity.get('name')} degrades a physics prior, "
                           f"and {cfg.name} has none (model.net.physics is null): use it with "
-                          "E1, E3-E5, E7-E9, or drop fidelity=")
+                          "an experiment that has one (model/physics=c172x_linear), or drop "
+                          "fidelity=")
     if physics is not None and physics.get("fidelity") is not None:
         from ustar.physics.rigid_body import fidelity_scales
 
@@ -240,6 +268,13 @@ def validate(cfg: DictConfig) -> Plan:
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)
+    devices = cfg.trainer.get("devices")
+    if "ddp" in str(cfg.trainer.get("strategy")) and isinstance(devices, int) and devices > 1 \
+            and int(cfg.data.batch_size) % devices:
+        raise ConfigError(f"data.batch_size={cfg.data.batch_size} does not divide by "
+                          f"trainer.devices={devices}: DDP gives each rank an equal share of "
+                          f"every batch; use data.batch_size="
+                          f"{int(cfg.data.batch_size) // devices * devices or devices}")
     if str(cfg.trainer.get("accelerator")) in ("gpu", "cuda") and not torch.cuda.is_available():
         raise ConfigError(f"trainer.accelerator={cfg.trainer.accelerator} (trainer=gpu) needs a "
                           "CUDA GPU, and torch sees none on this machine "
@@ -256,6 +291,8 @@ def validate(cfg: DictConfig) -> Plan:
                           f"(python train.py experiment={needs}) and pass init_from=<its run "
                           "folder or checkpoint>")
     init = None if init_from is None else init_checkpoint(init_from, needs, int(cfg.seed))
+    if init is not None:
+        check_init_fidelity(init, cfg)
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
@@ -271,6 +308,23 @@ def validate(cfg: DictConfig) -> Plan:
     if resume is not None:
         check_resume_matches(resume, cfg)
     return Plan(schedule, horizon, init, resume)
+
+
+@contextlib.contextmanager
+def rank_threads(threads: int, world: int) -> Iterator[None]:
+    """DDP's spawned ranks share this job's `threads` (they read ``OMP_NUM_THREADS``)."""
+    if world <= 1:
+        yield
+        return
+    before = os.environ.get("OMP_NUM_THREADS")
+    os.environ["OMP_NUM_THREADS"] = str(max(1, threads // world))
+    try:
+        yield
+    finally:  # later jobs of a multirun see the variable as it was
+        if before is None:
+            os.environ.pop("OMP_NUM_THREADS", None)
+        else:
+            os.environ["OMP_NUM_THREADS"] = before
 
 
 def load_weights(module: DynamicsModule, path: Path, parent: str | None = None) -> None:
@@ -351,8 +405,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
     threads = thread_count(cfg.get("torch_threads"))
     torch.set_num_threads(threads)
-    if isinstance(cfg.trainer.get("devices"), int) and cfg.trainer.devices > 1:  # DDP spawns
-        os.environ["OMP_NUM_THREADS"] = str(threads)
     L.seed_everything(int(cfg.seed), workers=True)
     datamodule = make_datamodule(cfg, plan.horizon)
     module: DynamicsModule = build(cfg.model)
@@ -376,7 +428,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     timing: dict[str, float] = {}
     if schedule is not None:
         start = time.perf_counter()
-        trainer.fit(module, datamodule=datamodule, ckpt_path=plan.resume, weights_only=True)
+        with rank_threads(threads, trainer.world_size):
+            trainer.fit(module, datamodule=datamodule, ckpt_path=plan.resume, weights_only=True)
         timing["train_s"] = time.perf_counter() - start
         # the model after its whole schedule is what is tested and evaluated (a one-step
         # "best" epoch would discard rollout and uncertainty stages); best.ckpt stays for users
@@ -390,7 +443,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         module.load_state_dict(final["state_dict"])
         if schedule is not None:  # the last stage's settings, as one process ends with them
             schedule.apply(module, schedule.total_epochs - 1)
-        trainer = build({**trainer_spec, "devices": 1, "strategy": "auto"}, logger=False)
+        devices = trainer_spec.get("devices")
+        first = [devices[0]] if isinstance(devices, list | tuple) else 1  # a device it chose
+        trainer = build({**trainer_spec, "devices": first, "strategy": "auto"}, logger=False)
     # one-step scores of the final model on the whole val split (logged under val/, as during
     # training) and on the test split (test/: reported, never selected on)
     trainer.limit_val_batches = trainer.limit_test_batches

@@ -40,24 +40,29 @@ class ShardedBatchSampler(Sampler[list[int]]):
     """Each rank's share of the single-process batches (DDP, ``trainer=ddp``).
 
     Every rank draws the same shuffled global batches as one process would (the same
-    `RandomSampler` on the same seeded stream) and keeps its contiguous slice of each. With
-    equal slices, DDP's gradient average is the single-process gradient of the same batch,
-    so ``trainer=ddp`` with ``data.batch_size`` B trains what one process with B would.
+    `RandomSampler` on the same seeded stream) and keeps its contiguous slice of each. The
+    slices are equal (``train.py`` requires ``data.batch_size`` to divide by the ranks), so
+    DDP's gradient average is the single-process gradient of the same batch. Of an epoch's
+    last, partial batch each rank keeps an equal slice too: its ``len % world`` last windows
+    (at most ``world - 1`` per epoch) are left out, and a last batch shorter than ``world``
+    is left out whole.
     """
 
     def __init__(self, n: int, batch_size: int, generator: torch.Generator, rank: int,
                  world: int) -> None:
         self.batches = BatchSampler(RandomSampler(range(n), generator=generator),
                                     batch_size, drop_last=False)
-        self.rank, self.world = rank, world
+        self.n, self.batch_size, self.rank, self.world = n, batch_size, rank, world
 
     def __iter__(self) -> Iterator[list[int]]:
         for batch in self.batches:
-            size = -(-len(batch) // self.world)  # ceil: the last rank may get fewer
-            yield batch[self.rank * size:(self.rank + 1) * size]
+            size = len(batch) // self.world
+            if size:
+                yield batch[self.rank * size:(self.rank + 1) * size]
 
     def __len__(self) -> int:
-        return len(self.batches)
+        full, rest = divmod(self.n, self.batch_size)
+        return full + (rest >= self.world)
 
 
 class FlightDataModule(L.LightningDataModule):
@@ -162,13 +167,18 @@ class FlightDataModule(L.LightningDataModule):
         return WindowDataset(self.episodes(name), self.history, horizon, stride,
                              self.inputs, int(self.dataset.manifest.get("seed") or 0))
 
-    def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None) -> DataLoader:
+    def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None,
+                batches: Sampler[list[int]] | None = None) -> DataLoader:
         """Batches of `data`, shuffled by the `shuffle` stream when one is given.
 
         Each epoch's iterator draws the workers' base seed and the permutation from that
         stream. The shuffled loader therefore never keeps persistent workers: they would
         draw the seed once per run, and a resumed run would draw it once more.
         """
+        if batches is not None:  # `batches` draws from `shuffle` itself
+            return DataLoader(data, batch_sampler=batches, generator=shuffle,
+                              collate_fn=identity_collate,  # type: ignore[arg-type]
+                              num_workers=self.num_workers)
         return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
                           generator=shuffle,
                           collate_fn=identity_collate,  # type: ignore[arg-type]
@@ -188,9 +198,7 @@ class FlightDataModule(L.LightningDataModule):
             return self._loader(data, self._shuffle)
         sampler = ShardedBatchSampler(len(data), self.batch_size, self._shuffle,
                                       int(trainer.global_rank), world)
-        return DataLoader(data, batch_sampler=sampler, generator=self._shuffle,
-                          collate_fn=identity_collate,  # type: ignore[arg-type]
-                          num_workers=self.num_workers)
+        return self._loader(data, self._shuffle, sampler)
 
     def val_dataloader(self) -> DataLoader:
         """One-step validation windows."""

@@ -91,7 +91,7 @@ class C172Prior(nn.Module):
             multiplies every aerodynamic coefficient except the zero-angle terms
             (`TRIM_TERMS`), ``thrust_scale`` the thrust fit (the propeller's roll torque follows the
             thrust), ``inertia_scale`` the inertia
-            tensor; None or all 1 is the file's prior (conf/model/physics/fidelity/).
+            tensor; None or all 1 is the file's prior (conf/fidelity/).
         **coefficients: every name in `COEFFICIENT_NAMES` as a float.
 
     Raises:
@@ -558,17 +558,20 @@ def fidelity_scales(fidelity: Mapping[str, Any] | None) -> dict[str, float]:
     unknown = sorted(set(spec) - set(_FIDELITY_KEYS))
     if unknown:
         raise ValueError(f"physics.fidelity: unknown keys {unknown}; expected name and "
-                         f"{list(_FIDELITY_KEYS)} (conf/model/physics/fidelity/).")
+                         f"{list(_FIDELITY_KEYS)} (conf/fidelity/).")
     scales = {k: float(spec.get(k, 1.0)) for k in _FIDELITY_KEYS}
     bad = {k: v for k, v in scales.items() if not (math.isfinite(v) and v > 0.0)}
     if bad:
-        raise ValueError(f"physics.fidelity: scales must be positive and finite, got {bad}.")
+        raise ValueError(f"physics.fidelity: scales must be positive and finite, got {bad}; "
+                         "use fidelity=moderate|coarse, or set model.net.physics.fidelity.<key> "
+                         "to a positive number.")
     return scales
 
 
 def _coefficient_scale(name: str, scales: Mapping[str, float]) -> float:
     """The factor of coefficient `name` at a fidelity level."""
-    if name in THRUST_COEFFICIENTS:  # the thrust fit; the propeller torque follows the thrust
+    if name in THRUST_COEFFICIENTS:  # the thrust fit; the propeller torque constants are
+        # kept (its per-newton part then follows the scaled thrust)
         return 1.0 if name.startswith("prop_roll_moment") else scales["thrust_scale"]
     return 1.0 if name in TRIM_TERMS else scales["aero_derivative_scale"]
 
