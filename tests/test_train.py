@@ -176,8 +176,9 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
                                                    (9, 4, 4), (16, 8, 2)])
 def test_ddp_shards_are_equal_slices_of_the_single_process_batches(n: int, batch: int,
                                                                    world: int) -> None:
-    """Every rank gets an equal, non-empty slice of each single-process batch; together
-    they are that batch (the last partial one less its len % world windows).
+    """Every rank gets an equal, non-empty slice of each single-process batch.
+
+    Together the slices are that batch (the last partial one less its len % world windows).
     """
     from torch.utils.data import BatchSampler, RandomSampler
 
