@@ -1,0 +1,113 @@
+"""Issue #14's tables: each run in its training input mode and in the other one.
+
+Reads the run folders of the five-seed sweeps (``RUN/eval/metrics.json`` for the run's own
+mode, ``RUN/eval/inputs=<states>+<wind>/metrics.json`` for the cross-mode evaluation that
+``python eval.py run=RUN evaluation.inputs.states=...`` writes) and prints markdown tables of
+the seed means and the paired differences with their 95 % Student t intervals over the
+training seeds. Also writes the numbers as CSV (``--csv``).
+
+    python docs/results_data/input_mode_tables.py --root /work/sweeps/R \
+        --csv docs/results_data/input_modes_quick.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+from ustar.eval.stats import seed_summary
+
+KEYS = ("one_step_rmse", "rollout_rmse@2s", "rollout_rmse@5s", "rollout_rmse@20s")
+SUBSETS = ("test", "ood_noise")
+MODE_DIR = {"clean": "inputs=clean+true", "observed": "inputs=observed+true"}
+
+
+def metrics(run: Path, trained: str, evaluated: str) -> dict | None:
+    """A run's metrics in the `evaluated` state mode (its own eval/ or a cross-mode one)."""
+    path = run / "eval" / ("" if trained == evaluated else MODE_DIR[evaluated]) / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def seeds_of(sweep: Path) -> dict[int, Path]:
+    """{seed: run folder} of a sweep folder (Hydra's job folders name their seed)."""
+    out = {}
+    for run in sorted(p for p in sweep.iterdir() if (p / "config.yaml").is_file()):
+        seed = int(str(run.name).split("seed=")[1].split(",")[0]) if "seed=" in run.name else 42
+        out[seed] = run
+    return out
+
+
+def main() -> None:
+    """Print the tables; write the CSV."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", type=Path, required=True, help="folder of the sweeps")
+    ap.add_argument("--csv", type=Path, default=None)
+    a = ap.parse_args()
+    rows = []
+    cells: dict[tuple[str, str, str, str], list[float]] = {}
+    runs = {("E1", "clean"): {42: a.root / "E1"}}
+    for variant in ("E2", "E5"):
+        runs[(variant, "clean")] = seeds_of(a.root / variant)
+        runs[(variant, "observed")] = seeds_of(a.root / f"{variant}_observed")
+    for (variant, trained), by_seed in runs.items():
+        for evaluated in ("clean", "observed"):
+            for seed, run in by_seed.items():
+                m = metrics(run, trained, evaluated)
+                if m is None:
+                    continue
+                for sub in SUBSETS:
+                    for k in KEYS:
+                        if f"{sub}/{k}" in m:
+                            cells.setdefault((variant, trained, evaluated, f"{sub}/{k}"),
+                                             []).append((seed, m[f"{sub}/{k}"]))
+    print("| variant | trained on | evaluated on | seeds | subset | " + " | ".join(KEYS) + " |")
+    print("|---|---|---|---|---|" + "---|" * len(KEYS))
+    for variant, trained in runs:
+        for evaluated in ("clean", "observed"):
+            for sub in SUBSETS:
+                vals = [cells.get((variant, trained, evaluated, f"{sub}/{k}"), []) for k in KEYS]
+                if not any(vals):
+                    continue
+                n = len(vals[0])
+                means = [sum(v for _, v in c) / len(c) if c else float("nan") for c in vals]
+                print(f"| {variant} | {trained} | {evaluated} | {n} | {sub} | "
+                      + " | ".join(f"{x:.4g}" for x in means) + " |")
+                for k, c in zip(KEYS, vals):
+                    for seed, v in c:
+                        rows.append([variant, trained, evaluated, sub, k, seed, v])
+    # paired differences over seeds: what observed inputs cost, what observed training wins back
+    print("\nPaired differences, 95 % t interval over training seeds:\n")
+    print("| comparison | subset | " + " | ".join(KEYS) + " |")
+    print("|---|---|" + "---|" * len(KEYS))
+    pairs = []
+    for variant in ("E2", "E5"):
+        pairs += [(f"{variant} clean-trained: observed - clean inputs",
+                   (variant, "clean", "observed"), (variant, "clean", "clean")),
+                  (f"{variant} on observed inputs: observed-trained - clean-trained",
+                   (variant, "observed", "observed"), (variant, "clean", "observed")),
+                  (f"{variant} on clean inputs: observed-trained - clean-trained",
+                   (variant, "observed", "clean"), (variant, "clean", "clean"))]
+    for label, left, right in pairs:
+        for sub in SUBSETS:
+            out = []
+            for k in KEYS:
+                lv = dict(cells.get((*left, f"{sub}/{k}"), []))
+                rv = dict(cells.get((*right, f"{sub}/{k}"), []))
+                common = sorted(set(lv) & set(rv))
+                if len(common) < 2:
+                    out.append("–")
+                    continue
+                s = seed_summary([lv[c] - rv[c] for c in common])
+                out.append(f"{s.mean:+.3g} [{s.ci_low:+.3g}, {s.ci_high:+.3g}] (n={len(common)})")
+            print(f"| {label} | {sub} | " + " | ".join(out) + " |")
+    if a.csv is not None:
+        with a.csv.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["variant", "trained", "evaluated", "subset", "metric", "seed", "value"])
+            w.writerows(rows)
+
+
+if __name__ == "__main__":
+    main()
