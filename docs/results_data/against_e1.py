@@ -1,0 +1,63 @@
+"""A compact "against the prior" table from an aggregate's summary.csv (eval.py aggregate=).
+
+For each metric: E1's value, each variant's seed mean, and its paired difference against E1
+with the two intervals of summary.csv: [seed t] over training seeds and [episodes], the
+paired episode bootstrap over the test episodes. A difference whose two intervals both lie
+below 0 is marked "wins", both above 0 "loses".
+
+    python docs/results_data/against_e1.py SWEEP/summary.csv --variants E5 E9
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
+
+
+def fmt(x: float) -> str:
+    """Four significant digits, or a dash."""
+    return "–" if x is None or math.isnan(x) else f"{x:.4g}"
+
+
+def main() -> None:
+    """Print the markdown table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("summary", type=Path)
+    ap.add_argument("--variants", nargs="+", required=True)
+    ap.add_argument("--baseline", default="E1")
+    a = ap.parse_args()
+    rows = list(csv.DictReader(a.summary.open()))
+    value = {(r["variant"], r["metric"]): r for r in rows}
+    metrics = list(dict.fromkeys(r["metric"] for r in rows))
+
+    def num(r: dict, k: str) -> float:
+        return float(r[k]) if r.get(k) not in (None, "", "nan") else float("nan")
+
+    head = [f"{a.baseline}"] + [f"{v} mean" for v in a.variants] + [
+        f"{v} - {a.baseline} [seed t] [episodes]" for v in a.variants]
+    print("| metric (test) | " + " | ".join(head) + " |")
+    print("|---|" + "---|" * len(head))
+    for m in metrics:
+        base = value.get((a.baseline, m))
+        if base is None:
+            continue
+        cells = [fmt(num(base, "mean"))]
+        diffs = []
+        for v in a.variants:
+            r = value.get((v, m))
+            cells.append(fmt(num(r, "mean")) if r else "–")
+            if r is None or math.isnan(num(r, "base_mean_diff")):
+                diffs.append("–")
+                continue
+            lo, hi = num(r, "base_diff_ci_low"), num(r, "base_diff_ci_high")
+            blo, bhi = num(r, "base_diff_boot_low"), num(r, "base_diff_boot_high")
+            verdict = ("wins" if hi < 0 and bhi < 0 else "loses" if lo > 0 and blo > 0 else "")
+            diffs.append(f"{num(r, 'base_mean_diff'):+.3g} [{lo:+.3g}, {hi:+.3g}] "
+                         f"[{blo:+.3g}, {bhi:+.3g}] {verdict}".rstrip())
+        print(f"| {m.removeprefix('test/')} | " + " | ".join(cells + diffs) + " |")
+
+
+if __name__ == "__main__":
+    main()
