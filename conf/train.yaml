@@ -42,4 +42,4 @@ hydra:
   job:
     config:
       override_dirname:
-        exclude_keys: [sweep, hydra/launcher, data.root, paths.log_dir]
+        exclude_keys: [sweep, hydra/launcher, data.root, paths.log_dir, init_from, ckpt_path]  # paths: no nested folders
