@@ -26,8 +26,12 @@ MODE_DIR = {"clean": "inputs=clean+true", "observed": "inputs=observed+true"}
 
 def metrics(run: Path, trained: str, evaluated: str) -> dict | None:
     """A run's metrics in the `evaluated` state mode (its own eval/ or a cross-mode one)."""
-    path = run / "eval" / ("" if trained == evaluated else MODE_DIR[evaluated]) / "metrics.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    folder = run / "eval" / ("" if trained == evaluated else MODE_DIR[evaluated])
+    # eval.py subset=[test,ood_noise] writes below a subset=... folder
+    for path in (folder / "metrics.json", *sorted(folder.glob("subset=*/metrics.json"))):
+        if path.is_file():
+            return json.loads(path.read_text())
+    return None
 
 
 def seeds_of(sweep: Path) -> dict[int, Path]:
