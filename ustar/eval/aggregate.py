@@ -325,7 +325,8 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
         by_key.setdefault((v, rep_seed), next(r for r in runs if r.variant == v))
     files["fig12"] = figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed,
                               reference, hatched, star_margin, outlier_ratio, dpi)
-    files["fig14"] = figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi)
+    files["fig14"] = figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi,
+                              fixed)
 
     result: dict[str, Any] = {
         "runs": runs, "skipped": skipped, "variants": variants, "repeated": repeated,

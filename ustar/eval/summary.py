@@ -194,8 +194,13 @@ def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int
 
 
 def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[str, SeedSummary]],
-              metrics: Sequence[str], confidence: float, dpi: int) -> Path | None:
-    """Fig. 14: seed means with t intervals of the repeated variants, Table 10's metrics."""
+              metrics: Sequence[str], confidence: float, dpi: int,
+              fixed: Sequence[str] = ()) -> Path | None:
+    """Fig. 14: seed means with t intervals of the repeated variants, Table 10's metrics.
+
+    Deterministic variants (`fixed`, e.g. the untrained prior E1) have no interval; each is
+    drawn as a dashed line at its one value, so that no panel hides the prior.
+    """
     keys = [m for m in TABLE10_METRICS if m in metrics] or \
         [m for m in metrics if metric_direction(m) == "min"]
     panels = {}
@@ -213,6 +218,16 @@ def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[
     # differences, the others (errors of metres and long horizons) from zero
     for ax in fig.axes[1:]:
         ax.set_ylim(bottom=0.0)
+    for ax, m in zip(fig.axes, panels):
+        drawn = False
+        for i, v in enumerate(fixed):
+            value = summary[m].get(v)
+            if value is not None and math.isfinite(value.mean):
+                ax.axhline(value.mean, ls="--", lw=1.2, color=f"C{i + 1}",
+                           label=f"{v} (deterministic)")
+                drawn = True
+        if drawn:
+            ax.legend(fontsize=8, loc="best")
     return save_figure(fig, path, dpi=dpi)
 
 
