@@ -43,7 +43,10 @@ def main() -> None:
     parser.add_argument("--experiment", default="E5")
     parser.add_argument("--horizon", type=int, default=1, help="training rollout steps")
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--episodes", type=int, default=4, help="test episodes evaluated")
+    parser.add_argument("--episodes", type=int, default=4,
+                        help="test episodes evaluated (0: time the training step only)")
+    parser.add_argument("--steps", type=int, default=1,
+                        help="training steps per timed sample (their mean is one sample)")
     parser.add_argument("--train-episodes", type=int, default=None,
                         help="training episodes windowed (default: all)")
     args = parser.parse_args()
@@ -55,7 +58,7 @@ def main() -> None:
     data = load_dataset(str(cfg.data.root), ["train", "test"])
     seed = int(data.manifest.get("seed") or 0)
     train = data.episodes("train")[: args.train_episodes]
-    test = data.episodes("test")[: args.episodes]
+    test = data.episodes("test")[: args.episodes] if args.episodes > 0 else []
     H, bs = int(cfg.data.history), int(cfg.data.batch_size)
     stats = fit_statistics(train, H)
     estimate = to_plain(cfg.data.inputs.wind_estimate)
@@ -75,19 +78,22 @@ def main() -> None:
         idx = np.random.default_rng(0).choice(len(windows), bs, replace=False).tolist()
         batches[key] = windows.__getitems__(idx)
         evals[key] = modes
+    opts = {key: torch.optim.AdamW(m.net.parameters(), lr=1e-4) for key, m in nets.items()}
     for _ in range(args.repeats):  # modes in turn, so load changes hit each alike
         for key, module in nets.items():
-            net, batch = module.net, batches[key]
-            opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
+            net, batch, opt = module.net, batches[key], opts[key]
             net.train()
             t = time.perf_counter()
-            out = rollout(net, batch.states, batch.controls, batch.wind, args.horizon)
-            terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1],
-                                    batch.future, {"mse": 1.0}, net.norm.delta_std, net.dt)
-            opt.zero_grad()
-            terms["total"].backward()
-            opt.step()
-            rows[key]["step"].append(1000 * (time.perf_counter() - t))
+            for _ in range(args.steps):
+                out = rollout(net, batch.states, batch.controls, batch.wind, args.horizon)
+                terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1],
+                                        batch.future, {"mse": 1.0}, net.norm.delta_std, net.dt)
+                opt.zero_grad()
+                terms["total"].backward()
+                opt.step()
+            rows[key]["step"].append(1000 * (time.perf_counter() - t) / args.steps)
+            if not test:
+                continue
             net.eval()
             t = time.perf_counter()
             with torch.no_grad():
@@ -100,9 +106,10 @@ def main() -> None:
     print("| inputs | train step [ms] | vs clean | windows [s] | eval [s] | vs clean |")
     print("|---|---|---|---|---|---|")
     for key, r in rows.items():
-        step, ev = np.median(r["step"]), np.median(r["eval"])
+        step = np.median(r["step"])
+        ev = np.median(r["eval"]) if r["eval"] else float("nan")
         d_step = step / np.median(clean["step"]) - 1
-        d_eval = ev / np.median(clean["eval"]) - 1
+        d_eval = ev / np.median(clean["eval"]) - 1 if r["eval"] else float("nan")
         print(f"| {key} | {step:.1f} | {d_step:+.1%} | {r['windows'][0]:.2f} | {ev:.2f} | "
               f"{d_eval:+.1%} |")
 

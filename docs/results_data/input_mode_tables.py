@@ -34,6 +34,15 @@ def metrics(run: Path, trained: str, evaluated: str) -> dict | None:
     return None
 
 
+def wind_metrics(run: Path, wind: str) -> dict | None:
+    """A clean-trained run's metrics under another wind mode (cross-mode evaluation)."""
+    folder = run / "eval" / f"inputs=clean+{wind}"
+    for path in (folder / "metrics.json", *sorted(folder.glob("subset=*/metrics.json"))):
+        if path.is_file():
+            return json.loads(path.read_text())
+    return None
+
+
 def seeds_of(sweep: Path) -> dict[int, Path]:
     """{seed: run folder} of a sweep folder (Hydra's job folders name their seed)."""
     out = {}
@@ -106,6 +115,31 @@ def main() -> None:
                 s = seed_summary([lv[c] - rv[c] for c in common])
                 out.append(f"{s.mean:+.3g} [{s.ci_low:+.3g}, {s.ci_high:+.3g}] (n={len(common)})")
             print(f"| {label} | {sub} | " + " | ".join(out) + " |")
+    # wind modes: the clean-trained E5 runs fed an estimated wind or none (cross-mode)
+    print("\nE5 clean-trained, wind modes (paired against its own true-wind evaluation):\n")
+    print("| wind | subset | seeds | " + " | ".join(KEYS) + " |")
+    print("|---|---|---|" + "---|" * len(KEYS))
+    for wind in ("estimated", "withheld"):
+        for sub in ("test", "ood_wind"):
+            out, n = [], 0
+            for k in KEYS:
+                diffs = []
+                for seed, run in runs[("E5", "clean")].items():
+                    own = metrics(run, "clean", "clean")
+                    other = wind_metrics(run, wind)
+                    if own is None or other is None or f"{sub}/{k}" not in other:
+                        continue
+                    diffs.append(other[f"{sub}/{k}"] - own[f"{sub}/{k}"])
+                    rows.append(["E5", "clean", f"wind={wind}", sub, k, seed,
+                                 other[f"{sub}/{k}"]])
+                n = len(diffs)
+                if n < 2:
+                    out.append("–")
+                    continue
+                d = seed_summary(diffs)
+                out.append(f"{d.mean:+.3g} [{d.ci_low:+.3g}, {d.ci_high:+.3g}]")
+            if n:
+                print(f"| {wind} | {sub} | {n} | " + " | ".join(out) + " |")
     if a.csv is not None:
         with a.csv.open("w", newline="") as fh:
             w = csv.writer(fh)
