@@ -357,8 +357,6 @@ def physical_cores() -> int:
 
     Hyper-threads are counted once; from Linux /proc/cpuinfo, else the logical count.
     """
-    import os
-
     logical = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
     try:
@@ -378,8 +376,6 @@ def thread_count(requested: Any) -> int:
     runs jobs side by side on this machine (``hydra/launcher=joblib``: one thread per job,
     never oversubscribed); else the physical cores (a SLURM job sees its allocation).
     """
-    import os
-
     if requested:
         return int(requested)
     env = os.environ.get("OMP_NUM_THREADS", "")

@@ -337,6 +337,11 @@ def check_settings(settings: Mapping[str, Any]) -> dict[str, Any]:
     return dict(c)
 
 
+def run_inputs(cfg: DictConfig) -> InputModes:
+    """The input modes a run was trained on (``data.inputs``; the clean default if absent)."""
+    return input_modes(to_plain(cfg.data.get("inputs")), "the run's data.inputs")
+
+
 def val_errors(net: NextStatePredictor, episodes: Sequence[Episode], history: int,
                batch_size: int, inputs: InputModes | None = None, seed: int = 0
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -366,7 +371,7 @@ def ensure_one_step(run_dir: str | Path, cfg: DictConfig, net: NextStatePredicto
     if c["method"] == "none" or not net.probabilistic:
         return None
     identity = RunIdentity.of(cfg, ckpt)
-    modes = input_modes(to_plain(cfg.data.get("inputs")), "the run's data.inputs")
+    modes = run_inputs(cfg)
     cal = None
     try:
         cal = load_calibration(run_dir, identity)

@@ -43,7 +43,6 @@ import torch
 
 from ustar.channels import STATE_NAMES, UNCERTAINTY_GROUPS, UNITS
 from ustar.data.episodes import Episode, load_dataset
-from ustar.data.inputs import input_modes
 from ustar.errors import UserError
 from ustar.eval.calibration import (
     FIT_SUBSET,
@@ -52,6 +51,7 @@ from ustar.eval.calibration import (
     FittedOn,
     RunIdentity,
     load_calibration,
+    run_inputs,
     save_calibration,
 )
 from ustar.eval.calibration import check_settings as check_calibration
@@ -59,7 +59,6 @@ from ustar.eval.multistart import Start, cut_diverged, start_batches, start_inpu
 from ustar.eval.multistart import check_settings as check_starts
 from ustar.metrics.functional import gaussian_z
 from ustar.models.rollout import NoVarianceHeadError, Predictor, sample_rollout
-from ustar.utils.build import to_plain
 
 #: The disjoint groups the rollout calibration pools (the dynamic group is velocity + rates).
 FIT_GROUPS = ("velocity", "rates", "attitude", "position")
@@ -452,7 +451,7 @@ def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
                 "start_every_s": float(settings["multi_start"]["start_every_s"])})
             fitted = cal.fitted_on if cal is not None else FittedOn(
                 FIT_SUBSET, [e.id for e in episodes], str(root),
-                input_modes(to_plain(cfg.data.get("inputs")), "the run's data.inputs").label)
+                run_inputs(cfg).label)
             save_calibration(run_dir, Calibration(identity, fitted,
                                                   None if cal is None else cal.one_step, fit))
     return score_subsets(moments_of, subsets, history, dt, state_std, settings, fit)

@@ -89,9 +89,9 @@ class C172Prior(nn.Module):
         trainable: make the coefficients an ``nn.Parameter``.
         fidelity: a deliberately degraded prior (`fidelity_scales`): ``aero_derivative_scale``
             multiplies every aerodynamic coefficient except the zero-angle terms
-            (`TRIM_TERMS`), ``thrust_scale`` the thrust fit (the propeller's roll torque follows the
-            thrust), ``inertia_scale`` the inertia
-            tensor; None or all 1 is the file's prior (conf/fidelity/).
+            (`TRIM_TERMS`), ``thrust_scale`` the thrust fit (the propeller's roll torque
+            follows the thrust), ``inertia_scale`` the inertia tensor; None or all 1 is the
+            file's prior (conf/fidelity/).
         **coefficients: every name in `COEFFICIENT_NAMES` as a float.
 
     Raises:
