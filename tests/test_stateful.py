@@ -53,15 +53,19 @@ def test_advancing_the_hidden_state_equals_encoding_the_grown_sequence() -> None
     assert torch.equal(enc(x), enc.begin(x)[0])  # forward is the same one pass
 
 
-def test_stateful_rollout_equals_a_naive_loop_in_the_start_frame(e5s) -> None:
+@pytest.mark.parametrize("frame", ["increment", "start"])
+def test_stateful_rollout_equals_a_naive_loop(e5s, frame) -> None:
     net, states, controls, wind = e5s
+    net.history_frame = frame
     H, K = 50, 30
     assert net.stateful
     with torch.no_grad():
         out = rollout(net, states[:, :H], controls, wind, K)
-        ref = states[:, H - 1]
+        # re-encode the whole grown sequence: every sample against its predecessor
+        # (increment), or every sample in the start sample's frame (start)
+        ref = None if frame == "increment" else states[:, H - 1]
         grown = states[:, :H]
-        for j in range(K):  # re-encode the whole grown sequence, every sample in ref's frame
+        for j in range(K):
             feats = net.encoder(net.features(grown, controls[:, :H + j], wind[:, :H + j], ref))
             pred = net._predict(feats, grown[:, -1], controls[:, H - 1 + j], wind[:, H - 1 + j])
             assert torch.allclose(out["mean"][:, j], pred.mean, rtol=1e-5, atol=1e-4)
@@ -73,13 +77,65 @@ def test_stateful_rollout_equals_a_naive_loop_in_the_start_frame(e5s) -> None:
         net.encoder.stateful = False
         window = rollout(net, states[:, :H], controls, wind, K)["mean"]
         assert torch.equal(window[:, 0], one.mean)
-        assert not torch.equal(window, out["mean"])  # the frames differ after step 1
+        if frame == "start":  # the frames differ after step 1
+            assert not torch.equal(window, out["mean"])
     # with autograd (rollout training) the stateful path gives the same numbers
     net.encoder.stateful = True
     trained = rollout(net, states[:, :H], controls, wind, 5)["mean"]
     assert torch.allclose(trained.detach(), out["mean"][:, :5], atol=1e-5)
     trained.sum().backward()
     assert all(math.isfinite(float(p.grad.abs().sum())) for p in net.encoder.parameters())
+
+
+def test_e5s_defaults_to_the_increment_frame(cfg, e5s) -> None:
+    assert e5s[0].history_frame == "increment"
+    assert build(cfg("experiment=E5").model).net.history_frame == "current"
+    start = build(cfg("experiment=E5s", "model.net.history_frame=start").model)
+    assert start.net.history_frame == "start"
+
+
+def test_increment_frame_is_local_and_invariant(e5s) -> None:
+    """Features of the increment frame depend on each sample and its predecessor only.
+
+    So they are unchanged when the flight is moved and turned, and the features of a
+    sample far along a flight are those of the same two samples anywhere else.
+    """
+    from ustar.frames import increment_frame
+
+    _, states, _, wind = e5s
+    x, w = states[:, :80].double(), wind[:, :80].double()
+    turn = 1.3  # move the whole flight 5 km and turn it 1.3 rad about the down axis
+    c, s = math.cos(turn), math.sin(turn)
+    moved = x.clone()
+    moved[..., 9] = c * x[..., 9] - s * x[..., 10] + 5000.0
+    moved[..., 10] = s * x[..., 9] + c * x[..., 10] - 3000.0
+    moved[..., 11] = x[..., 11] - 40.0
+    moved[..., 8] = x[..., 8] + turn
+    w_moved = w.clone()
+    w_moved[..., 0] = c * w[..., 0] - s * w[..., 1]
+    w_moved[..., 1] = s * w[..., 0] + c * w[..., 1]
+    a, b = increment_frame(x, w), increment_frame(moved, w_moved)
+    assert torch.allclose(a[0], b[0], atol=1e-9) and torch.allclose(a[1], b[1], atol=1e-9)
+    # sample k against k-1 is the same whether the window starts at 0 or at k-1
+    k = 60
+    late = increment_frame(x[:, k:k + 1], w[:, k:k + 1], previous=x[:, k - 1])
+    assert torch.allclose(late[0][:, 0], a[0][:, k]) and torch.allclose(late[1][:, 0], a[1][:, k])
+    # numpy and torch agree
+    n = increment_frame(x.numpy(), w.numpy())
+    assert np.allclose(n[0], a[0].numpy()) and np.allclose(n[1], a[1].numpy())
+    # a window's first sample takes its successor's increment
+    assert torch.equal(a[0][:, 0, 8:], a[0][:, 1, 8:])
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (("experiment=E5s", "model.net.history_frame=current"), "cannot follow without re-encoding"),
+    (("experiment=E5", "model.net.history_frame=start"), "a window encoder re-encodes"),
+    (("experiment=E5", "model.net.history_frame=ned"), "is not one of current|start|increment"),
+])
+def test_a_history_frame_the_encoder_cannot_use_is_a_config_error(cfg, overrides,
+                                                                  message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg(*overrides))
 
 
 class ZeroStd(nn.Module):

@@ -92,6 +92,36 @@ def heading_frame(states: Array, wind: Array, reference: Array | None = None
     return rel, with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
 
 
+def increment_frame(states: Array, wind: Array, previous: Array | None = None
+                    ) -> tuple[Array, Array]:
+    """States and wind of a history with each sample expressed against its predecessor.
+
+    Heading and position (`HEADING_RELATIVE`) become the increments from the previous sample
+    (`heading_frame_increment`: the horizontal step in the predecessor's heading frame); the
+    wind is rotated into each sample's own heading frame; every other state stays as it is.
+    Each sample depends only on itself and its predecessor, so a stateful encoder can append
+    samples one at a time and never re-express what it has encoded, while every input stays
+    in the range of a one-step increment however far a rollout runs (docs/training.md).
+
+    `previous` (..., 12) is the sample before the history's first; without it the first
+    sample, which has no predecessor in the window, takes its successor's increment (a
+    history of at least 2 samples then).
+
+    Shapes: states (..., H, 12), wind (..., H, 3) -> the same shapes.
+    """
+    xp = _xp(states)
+    if previous is not None:
+        before = xp.concatenate([previous[..., None, :], states[..., :-1, :]], -2)
+        inc = heading_frame_increment(before, states)
+    else:
+        inc = heading_frame_increment(states[..., :-1, :], states[..., 1:, :])
+        inc = xp.concatenate([inc[..., :1, :], inc], -2)
+    rel = xp.concatenate([states[..., :HEADING_RELATIVE.start], inc[..., HEADING_RELATIVE],
+                          states[..., HEADING_RELATIVE.stop:]], -1)
+    psi = states[..., PSI_INDEX]
+    return rel, with_ne(wind, *rotate_ne(wind[..., 0], wind[..., 1], psi), at=0)
+
+
 def heading_frame_increment(current: Array, nxt: Array) -> Array:
     """x_{k+1} - x_k with the position increment in the heading frame of x_k.
 

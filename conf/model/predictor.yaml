@@ -14,6 +14,7 @@ net:
   lambda_init: 1.0     # global physics coefficient of gated models (SPEC §3: initialised at 1)
   attitude_scheme: euler  # kinematic_step: euler matches JSBSim's attitude ~200x closer than heun
   inputs: {states: "${data.inputs.states}", wind: "${data.inputs.wind}"}  # fix the input width (ustar/data/inputs.py)
+  history_frame: null  # current|increment|start; null: increment if the encoder is stateful, else current (docs/training.md)
 optimizer:
   _target_: torch.optim.AdamW
   lr: 1.0e-3

@@ -38,6 +38,7 @@ from ustar.data.generate import CONF_DIR
 from ustar.data.own import check_source, split_folder
 from ustar.errors import ConfigError
 from ustar.lit.dynamics import DynamicsModule
+from ustar.models.predictor import resolve_history_frame
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
 from ustar.provenance import code_provenance
 from ustar.utils.build import allow_target, build, is_allowed, to_plain
@@ -183,10 +184,11 @@ def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
     """The checkpoint to resume holds this config's network (not another variant's)."""
     stored = runs.read_checkpoint(resume).get("hyper_parameters", {}).get("net")
     wanted = to_plain(cfg.model.net)
-    if stored == wanted:
-        return
     stored = stored if isinstance(stored, dict) else {}
+    # a key the checkpoint predates (absent there) matches its null default here
     keys = sorted(k for k in {*stored, *wanted} if stored.get(k) != wanted.get(k))
+    if not keys:
+        return
     theirs = runs.checkpoint_variant(resume)
     fix = (f"resume it with experiment={theirs}" if theirs
            else "resume it with the config it was trained with")
@@ -268,6 +270,11 @@ def validate(cfg: DictConfig) -> Plan:
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)
+    try:
+        resolve_history_frame(cfg.model.net.get("history_frame"),
+                              encoder is not None and bool(encoder.get("stateful")))
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     devices = cfg.trainer.get("devices")
     if "ddp" in str(cfg.trainer.get("strategy")) and isinstance(devices, int) and devices > 1 \
             and int(cfg.data.batch_size) % devices:

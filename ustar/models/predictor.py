@@ -28,9 +28,10 @@ from typing import Any, NamedTuple
 import torch
 from torch import Tensor, nn
 
+from ustar.channels import HEADING_RELATIVE
 from ustar.data.inputs import input_width, model_modes, network_channels
 from ustar.data.normalization import Statistics
-from ustar.frames import apply_increment, heading_frame, ned_marginal_std
+from ustar.frames import apply_increment, heading_frame, increment_frame, ned_marginal_std
 from ustar.nn.encoders import GRUEncoder, encoder_spec
 from ustar.nn.heads import GaussianHead, ResidualHead, SigmoidGate
 from ustar.physics import kinematic_step, rk4_step
@@ -77,11 +78,44 @@ def _mirror_gate_flag(module: nn.Module, incompatible_keys: Any) -> None:
     module._gate_fixed = bool(module.gate_fixed_flag)
 
 
+#: How a history's samples enter the encoder (``model.net.history_frame``):
+#: ``current``: position and heading relative to the current (last) sample, in its heading
+#: frame (SPEC §2; the window encoders' default); ``start``: the same, but relative to a
+#: stateful rollout's start sample for every later sample; ``increment``: heading and
+#: position as increments from each sample's predecessor (the stateful encoder's default;
+#: `ustar.frames.increment_frame`).
+HISTORY_FRAMES = ("current", "start", "increment")
+
+
+def resolve_history_frame(frame: str | None, stateful: bool) -> str:
+    """The history frame a predictor uses: `frame`, or the default for its encoder.
+
+    Raises:
+        ValueError: an unknown frame, ``current`` with a stateful encoder (whose hidden state
+            would have to be re-expressed at every step), or ``start`` with a window encoder
+            (which re-encodes every window in its own frame, so has no rollout start).
+    """
+    if frame is None:
+        return "increment" if stateful else "current"
+    if frame not in HISTORY_FRAMES:
+        raise ValueError(f"model.net.history_frame={frame!r} is not one of "
+                         f"{'|'.join(HISTORY_FRAMES)} (or null for the encoder's default)")
+    if stateful and frame == "current":
+        raise ValueError("model.net.history_frame=current moves with every sample, which a "
+                         "stateful encoder cannot follow without re-encoding: use increment "
+                         "or start, or null for the default (increment)")
+    if not stateful and frame == "start":
+        raise ValueError("model.net.history_frame=start is the frame of a stateful rollout's "
+                         "start sample; a window encoder re-encodes every window: use current "
+                         "or increment, or model/encoder=gru_stateful")
+    return frame
+
+
 class StreamState(NamedTuple):
     """What a stateful rollout carries between steps (`NextStatePredictor.advance`)."""
 
     hidden: Tensor     # the encoder's hidden state (layers, B, hidden)
-    reference: Tensor  # the sample (B, 12) whose heading frame every input is expressed in
+    reference: Tensor  # the start sample (B, 12) (frame "start") or the last sample fed
 
 
 class NextStatePredictor(nn.Module):
@@ -102,6 +136,8 @@ class NextStatePredictor(nn.Module):
             clean states and true wind). They fix the input width (+1 ``held`` flag channel
             when observed, -3 wind channels when withheld) and are recorded in the
             checkpoint's hparams, so loading rebuilds the same network.
+        history_frame: how history samples enter the encoder (`HISTORY_FRAMES`); None:
+            ``increment`` for a stateful encoder, ``current`` (SPEC §2) otherwise.
     """
 
     gate_fixed_flag: Tensor  # the buffer behind `gate_fixed`
@@ -110,7 +146,8 @@ class NextStatePredictor(nn.Module):
                  encoder: dict[str, Any] | None = None, head: dict[str, Any] | None = None,
                  gate: dict[str, Any] | None = None, uncertainty: dict[str, Any] | None = None,
                  lambda_init: float = 1.0, attitude_scheme: str = "euler",
-                 inputs: dict[str, Any] | None = None) -> None:
+                 inputs: dict[str, Any] | None = None,
+                 history_frame: str | None = None) -> None:
         super().__init__()
         if physics is None and encoder is None:
             raise ValueError("a predictor needs a physics prior, an encoder, or both")
@@ -131,6 +168,8 @@ class NextStatePredictor(nn.Module):
             # residual models learn the 6 dynamic derivatives, data models all 12 increments
             out = DYNAMIC_DIM if self.physics is not None else STATE_DIM
             self.head = ResidualHead(width, out, **(head or {}))
+        self.history_frame = resolve_history_frame(
+            history_frame, bool(getattr(self.encoder, "stateful", False)))
         self.gate = None
         self.log_lambda: nn.Parameter | None = None
         if gate is not None:
@@ -175,17 +214,26 @@ class NextStatePredictor(nn.Module):
 
     def features(self, states: Tensor, controls: Tensor, wind: Tensor,
                  reference: Tensor | None = None) -> Tensor:
-        """Normalised network input per history sample, in the heading frame (SPEC §2).
+        """Normalised network input per history sample, in the history frame.
 
-        The frame of the last sample, or of `reference` (B, 12) (the stateful encoder's fixed
-        frame).
+        Frame ``current``: the heading frame of the last sample (SPEC §2), or of `reference`
+        (B, 12), the start sample of a ``start``-frame rollout. Frame ``increment``: heading
+        and position as increments from the predecessor, `reference` being the sample before
+        the first (None: the first takes its successor's increment); those channels are
+        z-scored with the one-step increment statistics (``delta``), which they follow.
 
         Shapes: states (B, H, 12), controls (B, H, 4), wind (B, H, 3) -> (B, H, 19)
         """
-        rel, wind_h = heading_frame(states, wind, reference)
+        mean, std = self.norm.input_mean, self.norm.input_std
+        if self.history_frame == "increment":
+            rel, wind_h = increment_frame(states, wind, reference)
+            hr = HEADING_RELATIVE
+            mean = torch.cat([mean[:hr.start], self.norm.delta_mean[hr], mean[hr.stop:]])
+            std = torch.cat([std[:hr.start], self.norm.delta_std[hr], std[hr.stop:]])
+        else:
+            rel, wind_h = heading_frame(states, wind, reference)
         x = torch.cat([rel, controls, wind_h], dim=-1)
-        return network_channels((x - self.norm.input_mean) / self.norm.input_std, states,
-                                self.inputs)
+        return network_channels((x - mean) / std, states, self.inputs)
 
     def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
         """Next state from a history (physical units in and out).
@@ -210,16 +258,17 @@ class NextStatePredictor(nn.Module):
               ) -> tuple[Prediction, StreamState]:
         """Encode a history once; the first prediction equals ``forward``'s.
 
-        The frame of every later sample stays that of this history's last sample (the
-        rollout's start), so the hidden state never has to be re-expressed.
+        Every later sample enters relative to its predecessor (frame ``increment``) or to
+        this history's last sample, the rollout's start (frame ``start``), so the hidden
+        state never has to be re-expressed.
         Shapes: as ``forward``; the stream state carries the encoder's hidden state and the
-        reference sample (B, 12).
+        reference sample (B, 12): the history's last sample in both frames.
         """
         assert isinstance(self.encoder, GRUEncoder) and self.encoder.stateful
-        ref = states[:, -1]
+        last = states[:, -1]
         feats, hidden = self.encoder.begin(self.features(states, controls, wind))
-        return (self._predict(feats, ref, controls[:, -1], wind[:, -1]),
-                StreamState(hidden, ref))
+        return (self._predict(feats, last, controls[:, -1], wind[:, -1]),
+                StreamState(hidden, last))
 
     def advance(self, stream: StreamState, x: Tensor, c: Tensor, w: Tensor
                 ) -> tuple[Prediction, StreamState]:
@@ -230,7 +279,9 @@ class NextStatePredictor(nn.Module):
         assert isinstance(self.encoder, GRUEncoder)
         f = self.features(x[:, None], c[:, None], w[:, None], stream.reference)[:, 0]
         feats, hidden = self.encoder.advance(f, stream.hidden)
-        return self._predict(feats, x, c, w), StreamState(hidden, stream.reference)
+        # frame "increment": the next sample's predecessor is x; frame "start": the start
+        ref = x if self.history_frame == "increment" else stream.reference
+        return self._predict(feats, x, c, w), StreamState(hidden, ref)
 
     def _predict(self, feats: Tensor | None, x: Tensor, c: Tensor, w: Tensor) -> Prediction:
         """The next state from the encoder's features and the current sample (x, c, w)."""

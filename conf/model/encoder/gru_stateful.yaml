@@ -1,8 +1,10 @@
 # @package model.net.encoder
 # The GRU of gru.yaml, driven statefully in rollouts: the history is encoded once and the
-# hidden state advances one GRU step per predicted sample, every sample in the frame of the
-# rollout's start sample (docs/training.md "Stateful encoder"). One-step prediction is the
-# same GRU pass as gru.yaml's; only rollouts differ.
+# hidden state advances one GRU step per predicted sample. Every sample enters against its
+# predecessor (model.net.history_frame: null resolves to increment: heading and position as
+# increments, wind in the sample's own heading frame), so no input leaves the range of a
+# training window however long the rollout (docs/training.md "Stateful encoder").
+# model.net.history_frame=start is the first version's frame (the rollout's start sample).
 defaults:
   - gru
   - _self_
