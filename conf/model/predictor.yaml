@@ -15,6 +15,7 @@ net:
   attitude_scheme: euler  # kinematic_step: euler matches JSBSim's attitude ~200x closer than heun
   inputs: {states: "${data.inputs.states}", wind: "${data.inputs.wind}"}  # fix the input width (ustar/data/inputs.py)
   history_frame: null  # current|increment|start; null: increment if the encoder is stateful, else current (docs/training.md)
+prior_penalty: 0.0  # weight of the pull of the hybrid's derivative toward the prior's (residual variants; docs/training.md)
 optimizer:
   _target_: torch.optim.AdamW
   lr: 1.0e-3

@@ -267,6 +267,15 @@ def validate(cfg: DictConfig) -> Plan:
             fidelity_scales(to_plain(physics.fidelity))
         except ValueError as err:
             raise ConfigError(str(err)) from None
+    penalty = cfg.model.get("prior_penalty") or 0.0
+    if isinstance(penalty, bool) or not isinstance(penalty, int | float) or penalty < 0:
+        raise ConfigError(f"model.prior_penalty={penalty}: not a number >= 0; pass e.g. "
+                          "model.prior_penalty=0.1 (0 turns it off)")
+    if penalty and (physics is None or physics.get("_target_") is None or encoder is None):
+        raise ConfigError(f"model.prior_penalty={penalty} pulls a learned residual toward the "
+                          f"physics prior, and {cfg.name} has no residual (it needs "
+                          "model.net.physics and model.net.encoder: E3, E4, E5, E7, E9): use "
+                          "such an experiment, or drop model.prior_penalty")
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)

@@ -18,7 +18,7 @@ from ustar.lit import losses
 from ustar.metrics import regression_metrics, z_scored
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout
-from ustar.types import STATE_NAMES, Window
+from ustar.types import DYNAMIC, STATE_NAMES, Window
 from ustar.utils.build import build
 
 #: Parameter groups by sub-module; a stage can train or re-scale each one.
@@ -37,13 +37,20 @@ class DynamicsModule(L.LightningModule):
         optimizer: ``_target_`` + kwargs of a torch optimizer (lr is the base rate).
         loss: initial loss weights (StageSchedule rewrites them per stage).
         horizon: initial rollout horizon in training (StageSchedule rewrites it).
+        prior_penalty: weight of `losses.prior_deviation`, added to every stage's loss
+            (0: none; residual variants only).
     """
 
     def __init__(self, net: dict[str, Any], optimizer: dict[str, Any],
-                 loss: dict[str, float] | None = None, horizon: int = 1) -> None:
+                 loss: dict[str, float] | None = None, horizon: int = 1,
+                 prior_penalty: float = 0.0) -> None:
         super().__init__()
         self.save_hyperparameters()
         self.net: NextStatePredictor = build(net)
+        self.prior_penalty = float(prior_penalty)
+        if self.prior_penalty and (self.net.physics is None or self.net.head is None):
+            raise ValueError("model.prior_penalty pulls a learned residual toward the physics "
+                             "prior: it needs both (model.net.physics and model.net.encoder)")
         self.loss_weights: dict[str, float] = dict(loss or {"mse": 1.0})
         self.horizon = int(horizon)
         self.stage_index = 0
@@ -64,11 +71,17 @@ class DynamicsModule(L.LightningModule):
     # -- training -----------------------------------------------------------------------
     def training_step(self, batch: Window, batch_idx: int) -> Tensor:
         """Roll out `horizon` steps (1 = one-step) and combine the active loss terms."""
-        out = rollout(self.net, batch.states, batch.controls, batch.wind, self.horizon)
+        keep = ("physics", "residual", "physics_raw") if self.prior_penalty else ()
+        out = rollout(self.net, batch.states, batch.controls, batch.wind, self.horizon, keep)
         norm = self.net.norm
         terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
                                 self.loss_weights, norm.delta_std,
                                 self.net.dt)
+        if self.prior_penalty:
+            terms["prior"] = losses.prior_deviation(
+                out["physics"], out["residual"], out["physics_raw"],
+                norm.delta_std[DYNAMIC] / self.net.dt)
+            terms["total"] = terms["total"] + self.prior_penalty * terms["prior"]
         # stop before a NaN or inf reaches the weights (one scalar check per step)
         if not bool(torch.isfinite(terms["total"])):
             self._stop_nonfinite(terms, batch)

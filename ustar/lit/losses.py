@@ -10,7 +10,9 @@ way the aircraft points (SPEC §2).
   spread of j-step motion), so every state and every step of the rollout counts comparably;
 - ``deriv`` (derivative consistency) compares the finite-difference time derivative of the
   predicted sequence [x_k, x^_{k+1}, ..., x^_{k+K}] with that of the clean sequence, using
-  the evaluation's operator, in units of ``delta_std / dt``.
+  the evaluation's operator, in units of ``delta_std / dt``;
+- ``prior_deviation`` (``model.prior_penalty``, residual variants) pulls the hybrid's
+  derivative toward the physics prior's, in the same derivative units.
 """
 
 from __future__ import annotations
@@ -53,6 +55,19 @@ def derivative_consistency(current: Tensor, pred: Tensor, target: Tensor, dt: fl
     d_pred = finite_difference(seq_pred, dt, axis=1)
     d_true = finite_difference(seq_true, dt, axis=1)
     return mse(d_pred, d_true, scale / dt, current)
+
+
+def prior_deviation(physics: Tensor, residual: Tensor, physics_raw: Tensor,
+                    scale: Tensor) -> Tensor:
+    """Mean squared deviation of the hybrid's derivative from the bare prior's.
+
+    The hybrid's drift is lambda F + g r and the prior's F, so the deviation is
+    (lambda - 1) F + g r, in the residual head's units ``delta_std / dt``: a ridge penalty
+    that pulls the learned correction toward the physics prior.
+
+    Shapes: physics (lambda F), residual (g r), physics_raw (F): (B, K, 6); scale (6,).
+    """
+    return (((physics + residual - physics_raw) / scale) ** 2).mean()
 
 
 def weighted(mean: Tensor, std: Tensor | None, current: Tensor, future: Tensor,
