@@ -9,7 +9,9 @@ points in still air, so a network sees position and heading only relative to the
 sample k, and horizontal vectors (position offsets, wind, position increments, loss errors)
 rotated by -psi_k about the down axis: "north" becomes "ahead" and "east" becomes "right".
 The wind keeps its full information (its direction relative to the aircraft); the absolute
-heading never reaches a network.
+heading never reaches a network. The stateful encoder's increment frame (`increment_frame`)
+keeps that invariance with each sample taken against its predecessor instead of the current
+sample, so that encoded samples never have to be re-expressed.
 
 Every function takes numpy arrays or torch tensors alike and returns the same type, and this
 module imports neither torch nor anything of ustar's above the channel schema, so data tools

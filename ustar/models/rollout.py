@@ -8,8 +8,9 @@ back-propagation through the rollout.
 
 A stateful net (``net.stateful``, ``model/encoder=gru_stateful``) is driven through its
 incremental interface instead: ``net.begin`` encodes the history once and ``net.advance``
-takes one encoder step per sample fed back, all inputs in the frame of the start sample, so a
-K-step rollout costs O(H + K) encoder steps, not O(H K). Callers see no difference.
+takes one encoder step per sample fed back, each sample expressed against its predecessor
+(``model.net.history_frame``), so a K-step rollout costs O(H + K) encoder steps, not O(H K).
+Callers see no difference.
 
 Trajectory sampling (`sample_rollout`, PETS-style propagation) is the same loop with a
 generator: each of N particles per start draws its next state from the Gaussian head,
