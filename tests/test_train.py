@@ -35,12 +35,13 @@ def test_e2_smoke_run_writes_metrics_logs_and_checkpoints(cfg) -> None:
     assert list((out / "tensorboard").glob("events.out.tfevents.*"))
     assert (out / "config.yaml").is_file()
     assert "code/git_commit" in saved and "code/torch" in saved  # provenance recorded
+    assert 50 < saved["resources/peak_rss_mb"] < 64_000  # this process's peak, in MB
 
 
 def test_same_seed_gives_same_metrics_on_cpu(cfg, tmp_path: Path) -> None:
     a = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'a'}"))
     b = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'b'}"))
-    drop = {k for k in a if k.startswith("time/")}
+    drop = {k for k in a if k.startswith(("time/", "resources/"))}  # the machine's, not the run's
     assert {k: v for k, v in a.items() if k not in drop} == {
         k: v for k, v in b.items() if k not in drop}
 

@@ -168,6 +168,15 @@ INTEGER_KEYS = {"seed": 0, "data.batch_size": 1, "data.train_stride": 1,
 SEED_MAX = 2**32 - 1
 
 
+def peak_rss_mb() -> float:
+    """The peak resident memory so far of this process or its largest child (DDP ranks) [MB]."""
+    import resource
+
+    kb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+             resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)  # KiB on Linux
+    return round(kb / 1024.0, 1)
+
+
 def check_integers(cfg: DictConfig) -> None:
     """Every key of `INTEGER_KEYS` holds an integer in range (seeds up to `SEED_MAX`)."""
     for key, low in INTEGER_KEYS.items():
@@ -466,6 +475,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     result = trainer.test(module, dataloaders=datamodule.test_dataloader(), verbose=False)[0]
     metrics.update({k: float(v) for k, v in result.items()})
     metrics.update({f"time/{k}": v for k, v in timing.items()})
+    metrics["resources/peak_rss_mb"] = peak_rss_mb()
     metrics["run/name"] = str(cfg.name)
     metrics["run/seed"] = int(cfg.seed)
     if plan.init is not None:
