@@ -99,20 +99,22 @@ def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
     """Milliseconds per rollout step of a GRU net's window and stateful paths over the same weights.
 
     The window encoder re-encodes H samples per step; the stateful one takes one GRU step per
-    step (model/encoder=gru_stateful). The two are timed in turn; {} for other encoders.
+    step (model/encoder=gru_stateful, in its increment frame). The two are timed in turn; {}
+    for other encoders.
     """
     if not isinstance(net.encoder, GRUEncoder):
         return {}
-    was = net.encoder.stateful
+    was, frame = net.encoder.stateful, net.history_frame
     out: dict[str, list[float]] = {"window": [], "stateful": []}
     for k in range(4):  # the first round warms up
         for name in out:
             net.encoder.stateful = name == "stateful"
+            net.history_frame = "increment" if name == "stateful" else "current"  # E5s / E5
             t0 = time.perf_counter()
             rollout(net, states, controls, wind, steps)
             if k:
                 out[name].append(1e3 * (time.perf_counter() - t0) / steps)
-    net.encoder.stateful = was
+    net.encoder.stateful, net.history_frame = was, frame
     return {name: float(np.median(v)) for name, v in out.items()}
 
 
