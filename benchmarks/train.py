@@ -43,20 +43,18 @@ from torch.utils.data import DataLoader, Dataset
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.windows import identity_collate
-from ustar.lit import losses
 from ustar.lit.dynamics import DynamicsModule
-from ustar.models.rollout import rollout
 from ustar.types import Window
 from ustar.utils.build import build
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
-def compose_experiment(experiment: str):
-    """The budget=full training config of `experiment`."""
+def compose_experiment(experiment: str, *overrides: str):
+    """The budget=full training config of `experiment` (with extra Hydra `overrides`)."""
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         return compose("train", overrides=[f"experiment={experiment}", "budget=full",
-                                           "paths.output_dir=/tmp"])
+                                           "paths.output_dir=/tmp", *overrides])
 
 
 def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
@@ -74,15 +72,11 @@ def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> Dynamics
 
 
 def plain_loop(module: DynamicsModule, batches: list, clip: float) -> float:
-    """The same optimisation step without Lightning; returns seconds."""
+    """The same optimisation step without Lightning (`DynamicsModule.loss_terms`); seconds."""
     opt = module.configure_optimizers()
-    norm = module.net.norm
     start = time.perf_counter()
     for batch in loader_of(batches):
-        out = rollout(module.net, batch.states, batch.controls, batch.wind, module.horizon)
-        loss = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
-                               module.loss_weights, norm.delta_std,
-                               module.net.dt)["total"]
+        loss = module.loss_terms(batch)["total"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
@@ -170,19 +164,19 @@ def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: in
 
 
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
-                  batch_size: int, full: dict) -> float:
+                  batch_size: int, full: dict, sequence: int = 1) -> float:
     """Seconds of a budget=full training run of `experiment`, estimated from measured step times.
 
     Per stage: measured seconds per training step x full training batches per epoch + the
-    validation pass, x epochs.
+    validation pass, x epochs. `sequence` > 1: with ``schedule.sequence=sequence``.
     """
-    cfg = compose_experiment(experiment)
+    cfg = compose_experiment(experiment, f"schedule.sequence={sequence}")
     stages = [dict(s) for s in cfg.schedule.stages]
-    schedule = StageSchedule(stages, float(cfg.budget.epoch_scale))
+    schedule = StageSchedule(stages, float(cfg.budget.epoch_scale), sequence=sequence)
     samples = round(full["episode_s"] / full["dt"]) + 1
     H = int(cfg.data.history)
     # training windows are cut for the schedule's longest horizon (train.py's datamodule)
-    train_windows = full["subsets"]["train"]["count"] * (samples - H - schedule.max_horizon + 1)
+    train_windows = full["subsets"]["train"]["count"] * (samples - H - schedule.max_targets + 1)
     train_batches = math.ceil(train_windows / batch_size)
     val_batches = math.ceil(full["subsets"]["val"]["count"] * (samples - H) / batch_size)
     total = 0.0
@@ -195,11 +189,12 @@ def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: i
         val_s = validation_seconds(module, dm, 5)
         epoch_s = train_batches * step_s + val_batches * val_s
         total += schedule.epochs[i] * epoch_s
-        print(f"  {experiment:4s} stage {i + 1} {stage['name']:20s} {schedule.epochs[i]:4d} "
+        name = experiment if sequence == 1 else f"{experiment}+seq{sequence}"
+        print(f"  {name:4s} stage {i + 1} {stage['name']:20s} {schedule.epochs[i]:4d} "
               f"epochs x ({train_batches} steps x {1e3 * step_s:7.1f} ms + {val_batches} val "
               f"batches x {1e3 * val_s:5.1f} ms) = {schedule.epochs[i] * epoch_s / 60:6.1f} "
               "min", flush=True)
-    print(f"  {experiment:4s} full protocol: {total / 3600:.2f} h ({total:.0f} s)", flush=True)
+    print(f"  {name:4s} full protocol: {total / 3600:.2f} h ({total:.0f} s)", flush=True)
     return total
 
 
@@ -216,6 +211,8 @@ def main() -> None:
                         help="timed steps at horizons >= 50")
     parser.add_argument("--estimate", default="E2,E5,E5s",
                         help="variants of the full-protocol estimate ('' for none)")
+    parser.add_argument("--sequence", type=int, default=1,
+                        help="also estimate E5s with schedule.sequence=N (sequence training)")
     parser.add_argument("--skip-lightning", action="store_true",
                         help="leave out the Lightning against plain table")
     parser.add_argument("--json", action="store_true",
@@ -231,7 +228,8 @@ def main() -> None:
         generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
                                                  "subsets.val.count=1"]), root, workers=None,
                          progress=False)
-    dm = FlightDataModule(root, horizon=max([8, *horizons]), batch_size=args.batch_size)
+    dm = FlightDataModule(root, horizon=max([8, *horizons, args.sequence]),
+                          batch_size=args.batch_size)
     dm.setup()
     batches: list = []
     need = max(args.steps + 2, args.horizon_steps + 2, args.long_steps + 1)
@@ -258,6 +256,9 @@ def main() -> None:
     for experiment in estimates:
         result[f"{experiment.lower()}_full_estimate_s"] = round(full_estimate(
             experiment, dm, batches, args.horizon_steps, args.batch_size, full), 1)
+    if args.sequence > 1:
+        result[f"e5s_seq{args.sequence}_full_estimate_s"] = round(full_estimate(
+            "E5s", dm, batches, args.horizon_steps, args.batch_size, full, args.sequence), 1)
     if args.skip_lightning:
         report_memory(result, args.json)
         return

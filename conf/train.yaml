@@ -26,10 +26,12 @@ ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpo
 allow_targets: []      # your own classes the config may build, e.g. [mypkg.MyEncoder] (docs/api.md)
 init_from: null        # start from another run's weights (E8: an E7 run folder, checkpoint, or E7 sweep folder)
 init_required: null    # set by experiments that must start from another (E8: E7)
+schedule:
+  sequence: 1          # one-step stages of a stateful encoder train on sequences of this many targets (docs/training.md)
 optimized_metric: val/one_step_rmse  # what train.py returns to a sweeper (Optuna): a val/ key of metrics.json, never test/
 # what the loggers record at the end as the run's hyperparameters (TensorBoard's HPARAMS
 # view) and the headline results next to them (keys of metrics.json; absent ones skipped)
-hparams_keys: [name, seed, model.net, model.optimizer, schedule.stages, budget, data.history, data.batch_size]
+hparams_keys: [name, seed, model.net, model.optimizer, schedule.stages, schedule.sequence, budget, data.history, data.batch_size]
 hparams_metrics: [val/one_step_rmse, test/one_step_rmse, test/rollout_rmse@5s, test/rollout_pos_rmse_m, test/picp95, test/nll]
 
 hydra:

@@ -19,7 +19,7 @@ from ustar.data.normalization import fit_statistics
 from ustar.lit.dynamics import DynamicsModule
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout, sample_rollout
-from ustar.utils.build import build
+from ustar.utils.build import build, to_plain
 
 
 @pytest.fixture
@@ -134,6 +134,70 @@ def test_increment_frame_is_local_and_invariant(e5s) -> None:
 ])
 def test_a_history_frame_the_encoder_cannot_use_is_a_config_error(cfg, overrides,
                                                                   message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg(*overrides))
+
+
+def test_sequence_predictions_are_the_teacher_forced_stateful_ones(e5s) -> None:
+    """One encoder pass gives, after every sample, what begin/advance on the record gives."""
+    net, states, controls, wind = e5s
+    H, L = 50, 12
+    T = H + L - 1
+    with torch.no_grad():
+        seq = net.sequence(states[:, :T], controls[:, :T], wind[:, :T], H - 1)
+        B = len(states)
+        mean, std = seq.mean.view(B, L, 12), seq.std.view(B, L, 12)
+        pred, stream = net.begin(states[:, :H], controls[:, :H], wind[:, :H])
+        assert torch.equal(pred.mean, net(states[:, :H], controls[:, :H], wind[:, :H]).mean)
+        for j in range(L):
+            if j:  # feed the recorded sample, not the prediction
+                k = H - 1 + j
+                pred, stream = net.advance(stream, states[:, k], controls[:, k], wind[:, k])
+            assert torch.allclose(mean[:, j], pred.mean, rtol=1e-5, atol=1e-4), j
+            assert torch.allclose(std[:, j], pred.std, rtol=1e-5, atol=1e-6), j
+
+
+def test_sequence_training_scores_batch_size_targets_per_step(cfg, e5s) -> None:
+    from ustar.callbacks.stage_schedule import StageSchedule
+    from ustar.data.windows import WindowDataset
+
+    c = cfg("experiment=E5s", "schedule.sequence=8")
+    schedule = StageSchedule(to_plain(c.schedule.stages), sequence=8)
+    assert schedule.max_targets == 8 and schedule.max_horizon == 8
+    module: DynamicsModule = build(c.model)
+    module.net.load_state_dict(e5s[0].state_dict())
+    for epoch, want in ((0, 8), (sum(schedule.epochs[:3]), 1)):  # one-step, then 8-step
+        schedule.apply(module, epoch)
+        assert module.sequence == want
+    schedule.apply(module, 0)
+    module.log = module.log_dict = lambda *a, **k: None  # type: ignore[method-assign]
+    data = load_dataset(str(c.data.root), ["train"])
+    batch = WindowDataset(data.episodes("train"), 50, 8, stride=10).__getitems__(list(range(32)))
+    out, current, future = module._sequence_predictions(batch, ())
+    assert out["mean"].shape == (32, 1, 12) and current.shape == (32, 12)  # 4 windows x 8
+    assert torch.equal(current[:8], torch.cat([batch.states[0, -1:], batch.future[0, :7]]))
+    assert torch.equal(future[:8, 0], batch.future[0, :8])
+    loss = module.training_step(batch, 0)
+    assert math.isfinite(float(loss.detach()))
+
+
+def test_e5s_trains_with_sequences_at_smoke_budget(cfg) -> None:
+    metrics = run(cfg("experiment=E5s", "schedule.sequence=4"))
+    assert math.isfinite(metrics["val/one_step_rmse"])
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (("experiment=E5", "schedule.sequence=8"), "encoder is not stateful"),
+    (("experiment=E5s", "schedule.sequence=8", "model.net.history_frame=start"),
+     "needs model.net.history_frame=increment"),
+    (("experiment=E5s", "schedule.sequence=8", "data.inputs.states=observed"),
+     "feeds the recorded future states"),
+    (("experiment=E5s", "schedule.sequence=64", "data.batch_size=16"),
+     "longer than data.batch_size=16"),
+    (("experiment=E5s", "schedule.sequence=0"), "not an integer >= 1"),
+])
+def test_sequence_training_that_would_not_be_exact_is_a_config_error(cfg, overrides,
+                                                                     message) -> None:
     with pytest.raises(ConfigError, match=message):
         validate(cfg(*overrides))
 

@@ -6,6 +6,10 @@ paired episode bootstrap over the test episodes. A difference whose two interval
 below 0 is marked "wins", both above 0 "loses".
 
     python docs/results_data/against_e1.py SWEEP/summary.csv --variants E5 E9
+    python docs/results_data/against_e1.py SUMMARY --variants E5s --baseline E5 --reference
+
+``--reference``: the differences against the aggregate's reference variant (E5; summary.csv's
+``mean_diff`` columns) instead of its baseline (E1; the ``base_`` columns).
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("summary", type=Path)
     ap.add_argument("--variants", nargs="+", required=True)
-    ap.add_argument("--baseline", default="E1")
+    ap.add_argument("--baseline", default="E1", help="the variant named in the table")
+    ap.add_argument("--reference", action="store_true",
+                    help="read the differences against the reference (E5), not the baseline")
     a = ap.parse_args()
     rows = list(csv.DictReader(a.summary.open()))
     value = {(r["variant"], r["metric"]): r for r in rows}
@@ -48,13 +54,14 @@ def main() -> None:
         for v in a.variants:
             r = value.get((v, m))
             cells.append(fmt(num(r, "mean")) if r else "–")
-            if r is None or math.isnan(num(r, "base_mean_diff")):
+            p = "" if a.reference else "base_"
+            if r is None or math.isnan(num(r, f"{p}mean_diff")):
                 diffs.append("–")
                 continue
-            lo, hi = num(r, "base_diff_ci_low"), num(r, "base_diff_ci_high")
-            blo, bhi = num(r, "base_diff_boot_low"), num(r, "base_diff_boot_high")
+            lo, hi = num(r, f"{p}diff_ci_low"), num(r, f"{p}diff_ci_high")
+            blo, bhi = num(r, f"{p}diff_boot_low"), num(r, f"{p}diff_boot_high")
             verdict = ("wins" if hi < 0 and bhi < 0 else "loses" if lo > 0 and blo > 0 else "")
-            diffs.append(f"{num(r, 'base_mean_diff'):+.3g} [{lo:+.3g}, {hi:+.3g}] "
+            diffs.append(f"{num(r, f'{p}mean_diff'):+.3g} [{lo:+.3g}, {hi:+.3g}] "
                          f"[{blo:+.3g}, {bhi:+.3g}] {verdict}".rstrip())
         print(f"| {m.removeprefix('test/')} | " + " | ".join(cells + diffs) + " |")
 

@@ -10,6 +10,13 @@ A stage is plain config::
 recursive steps the training rollout runs (1 = one-step; 8, 50 and 250 for the rollout
 stages of E2-E5, E6-E7 and E8), back-propagated through the whole rollout.
 
+``sequence`` (schedule level, ``schedule.sequence``; 1 = off) makes every one-step stage
+of a stateful model train on sequences: each window served holds the history and the next
+``sequence`` samples, one GRU pass over them gives a one-step prediction after every one of
+those samples (teacher-forced: the recorded states are fed), and a batch uses
+``batch_size // sequence`` windows, so it still scores ``batch_size`` targets
+(`DynamicsModule.training_step`).
+
 The active stage is a pure function of the epoch, so a resumed run re-applies its stage;
 one optimizer is built once and frozen parameters keep ``grad=None``.
 """
@@ -41,13 +48,19 @@ class StageSchedule(L.Callback):
     Args:
         stages: the stage specs.
         epoch_scale: multiplies every stage's epochs (``budget=quick`` and ``smoke``).
+        sequence: consecutive one-step targets per window in the one-step stages (1: one;
+            see the module docstring).
     """
 
-    def __init__(self, stages: list[dict[str, Any]], epoch_scale: float = 1.0) -> None:
+    def __init__(self, stages: list[dict[str, Any]], epoch_scale: float = 1.0,
+                 sequence: int = 1) -> None:
         if not stages:
             raise ValueError("schedule.stages is empty: give at least one stage")
         if epoch_scale <= 0:
             raise ValueError(f"budget.epoch_scale={epoch_scale} must be > 0")
+        if isinstance(sequence, bool) or not isinstance(sequence, int) or sequence < 1:
+            raise ValueError(f"schedule.sequence={sequence}: not an integer >= 1 (1 turns "
+                             "sequence training off; e.g. schedule.sequence=32)")
         for i, stage in enumerate(stages):
             unknown = set(stage) - STAGE_KEYS
             if unknown:
@@ -70,6 +83,7 @@ class StageSchedule(L.Callback):
                 raise ValueError(f"stage {i} ({stage.get('name')}): no loss weights")
         self.stages = [dict(s) for s in stages]
         self.epoch_scale = float(epoch_scale)
+        self.sequence = int(sequence)
         self.epochs = [scaled_epochs(int(s["epochs"]), self.epoch_scale) for s in stages]
         self.applied: list[int] = []
         self.announced: int | None = None  # the stage whose start this process logged
@@ -85,10 +99,16 @@ class StageSchedule(L.Callback):
                          if g in present})
         losses = ", ".join(f"{k} {float(v):g}" for k, v in stage["loss"].items())
         gate = ", gate fixed" if stage.get("gate_fixed") else ""
+        seq = self.sequence_of(stage)
+        sequence = f", sequences of {seq}" if seq > 1 else ""
         return (f"stage {index + 1}/{len(self.stages)} ({stage.get('name')}): epochs "
                 f"{first}-{first + self.epochs[index] - 1}, trains {', '.join(trains)}; "
-                f"loss {losses}; horizon {int(stage.get('horizon', 1))}, lr x"
+                f"loss {losses}; horizon {int(stage.get('horizon', 1))}{sequence}, lr x"
                 f"{float(stage.get('lr_scale', 1.0)):g}{gate}")
+
+    def sequence_of(self, stage: dict[str, Any]) -> int:
+        """Consecutive one-step targets per window in `stage`: `sequence` if one-step, else 1."""
+        return self.sequence if int(stage.get("horizon", 1)) == 1 else 1
 
     @property
     def total_epochs(self) -> int:
@@ -99,6 +119,11 @@ class StageSchedule(L.Callback):
     def max_horizon(self) -> int:
         """Longest rollout any stage trains."""
         return max(int(s.get("horizon", 1)) for s in self.stages)
+
+    @property
+    def max_targets(self) -> int:
+        """Future samples a training window must serve: the longest rollout or sequence."""
+        return max(max(int(s.get("horizon", 1)), self.sequence_of(s)) for s in self.stages)
 
     def stage_at(self, epoch: int) -> tuple[int, dict[str, Any]]:
         """(index, stage) active at `epoch` (0-based); past the end, the last stage."""
@@ -122,6 +147,7 @@ class StageSchedule(L.Callback):
                     p.grad = None
         pl_module.loss_weights = {k: float(v) for k, v in stage["loss"].items()}
         pl_module.horizon = int(stage.get("horizon", 1))
+        pl_module.sequence = self.sequence_of(stage)
         pl_module.stage_index = index
         pl_module.net.gate_fixed = bool(stage.get("gate_fixed", False))
         trainer = pl_module._trainer

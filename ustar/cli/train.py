@@ -123,7 +123,8 @@ def make_schedule(cfg: DictConfig) -> StageSchedule | None:
         raise ConfigError("train=true but schedule.stages is empty: choose a schedule "
                           "(schedule=two_stage) or set train=false")
     try:
-        return StageSchedule(stages, epoch_scale=float(cfg.budget.epoch_scale))
+        return StageSchedule(stages, epoch_scale=float(cfg.budget.epoch_scale),
+                             sequence=cfg.schedule.get("sequence", 1))
     except ValueError as err:
         raise ConfigError(str(err)) from err
 
@@ -144,13 +145,47 @@ def check_stages_against_model(schedule: StageSchedule, net: DictConfig) -> None
                               "(model/uncertainty=gaussian)")
 
 
+def check_sequence(schedule: StageSchedule, cfg: DictConfig) -> None:
+    """Sequence training (``schedule.sequence`` > 1) needs what makes it exact.
+
+    A stateful encoder in the increment frame, whose hidden state after a sequence's k-th
+    sample is what a stateful rollout from that sample carries; clean input states, because
+    the recorded future states are fed as inputs; and batches of at least one sequence.
+    """
+    n = schedule.sequence
+    if n == 1:
+        return
+    encoder = cfg.model.net.get("encoder")
+    stateful = encoder is not None and bool(encoder.get("stateful"))
+    if not stateful:
+        raise ConfigError(f"schedule.sequence={n} trains a stateful encoder on sequences, and "
+                          f"{cfg.name}'s encoder is not stateful: use experiment=E5s (or "
+                          "model/encoder=gru_stateful), or schedule.sequence=1")
+    frame = resolve_history_frame(cfg.model.net.get("history_frame"), stateful)
+    if frame != "increment":
+        raise ConfigError(f"schedule.sequence={n} needs model.net.history_frame=increment "
+                          f"(each sample against its predecessor); {frame} expresses a "
+                          "sequence's samples in a frame that is not the one a one-step "
+                          "prediction at each of them uses")
+    states = (cfg.data.get("inputs") or {}).get("states", "clean")
+    if states != "clean":
+        raise ConfigError(f"schedule.sequence={n} feeds the recorded future states as inputs, "
+                          f"which are the clean states, but data.inputs.states={states}: use "
+                          "data.inputs.states=clean, or schedule.sequence=1")
+    if int(cfg.data.batch_size) < n:
+        raise ConfigError(f"schedule.sequence={n} is longer than data.batch_size="
+                          f"{cfg.data.batch_size} (a batch holds batch_size // sequence "
+                          f"windows): use data.batch_size>={n}")
+
+
 @dataclass(frozen=True)
 class Plan:
     """What `validate` resolved from a config, so `run` resolves nothing twice.
 
     Attributes:
         schedule: the stage schedule, or None for untrained variants (E1).
-        horizon: the longest training rollout (1 without a schedule): the targets served.
+        horizon: the training targets a window serves: the longest rollout or sequence (1
+            without a schedule).
         init: the checkpoint to start from (``init_from``), or None.
         resume: the checkpoint to resume (``ckpt_path``), or None.
     """
@@ -321,8 +356,9 @@ def validate(cfg: DictConfig) -> Plan:
     schedule = make_schedule(cfg)
     if schedule is not None:
         check_stages_against_model(schedule, cfg.model.net)
+        check_sequence(schedule, cfg)
     gen = cfg.data.get("generator")  # own flights: checked on the episodes when loaded
-    horizon = schedule.max_horizon if schedule is not None else 1
+    horizon = schedule.max_targets if schedule is not None else 1
     samples = None if gen is None else round(float(gen.episode_s) / float(gen.dt)) + 1
     if samples is not None and int(cfg.data.history) + horizon > samples:
         raise ConfigError(f"history {cfg.data.history} + rollout horizon {horizon} needs "

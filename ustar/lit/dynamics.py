@@ -53,6 +53,7 @@ class DynamicsModule(L.LightningModule):
                              "prior: it needs both (model.net.physics and model.net.encoder)")
         self.loss_weights: dict[str, float] = dict(loss or {"mse": 1.0})
         self.horizon = int(horizon)
+        self.sequence = 1  # one-step targets per window (StageSchedule: schedule.sequence)
         self.stage_index = 0
         probabilistic = self.net.probabilistic
         self.val_metrics = regression_metrics("val/one_step_", probabilistic)
@@ -70,18 +71,8 @@ class DynamicsModule(L.LightningModule):
 
     # -- training -----------------------------------------------------------------------
     def training_step(self, batch: Window, batch_idx: int) -> Tensor:
-        """Roll out `horizon` steps (1 = one-step) and combine the active loss terms."""
-        keep = ("physics", "residual", "physics_raw") if self.prior_penalty else ()
-        out = rollout(self.net, batch.states, batch.controls, batch.wind, self.horizon, keep)
-        norm = self.net.norm
-        terms = losses.weighted(out["mean"], out.get("std"), batch.states[:, -1], batch.future,
-                                self.loss_weights, norm.delta_std,
-                                self.net.dt)
-        if self.prior_penalty:
-            terms["prior"] = losses.prior_deviation(
-                out["physics"], out["residual"], out["physics_raw"],
-                norm.delta_std[DYNAMIC] / self.net.dt)
-            terms["total"] = terms["total"] + self.prior_penalty * terms["prior"]
+        """The active loss terms on `batch` (`loss_terms`), logged; their total is returned."""
+        terms = self.loss_terms(batch)
         # stop before a NaN or inf reaches the weights (one scalar check per step)
         if not bool(torch.isfinite(terms["total"])):
             self._stop_nonfinite(terms, batch)
@@ -89,6 +80,50 @@ class DynamicsModule(L.LightningModule):
                       batch_size=batch.size, prog_bar=False)
         self.log("train/loss", terms["total"].detach(), batch_size=batch.size, prog_bar=True)
         return terms["total"]
+
+    def loss_terms(self, batch: Window) -> dict[str, Tensor]:
+        """Roll out `horizon` steps (1 = one-step) and combine the active loss terms.
+
+        With ``sequence`` > 1 (a one-step stage of sequence training) the first
+        ``batch.size // sequence`` windows each give ``sequence`` teacher-forced one-step
+        predictions from one encoder pass (`NextStatePredictor.sequence`), scored as that
+        many one-step windows. ``prior_penalty`` adds `losses.prior_deviation`.
+        """
+        keep = ("physics", "residual", "physics_raw") if self.prior_penalty else ()
+        if self.sequence > 1:
+            out, current, future = self._sequence_predictions(batch, keep)
+        else:
+            out = rollout(self.net, batch.states, batch.controls, batch.wind, self.horizon,
+                          keep)
+            current, future = batch.states[:, -1], batch.future
+        norm = self.net.norm
+        terms = losses.weighted(out["mean"], out.get("std"), current, future,
+                                self.loss_weights, norm.delta_std, self.net.dt)
+        if self.prior_penalty:
+            terms["prior"] = losses.prior_deviation(
+                out["physics"], out["residual"], out["physics_raw"],
+                norm.delta_std[DYNAMIC] / self.net.dt)
+            terms["total"] = terms["total"] + self.prior_penalty * terms["prior"]
+        return terms
+
+    def _sequence_predictions(self, batch: Window, keep: tuple[str, ...]
+                              ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+        """Sequence training's predictions, as a one-step `rollout` of n * sequence windows.
+
+        Returns the rollout-shaped outputs (n * L, 1, .), the current states (n * L, 12) and
+        the targets (n * L, 1, 12).
+        """
+        L, H = self.sequence, batch.history
+        n = max(1, batch.size // L)
+        states = torch.cat([batch.states[:n], batch.future[:n, :L - 1]], dim=1)  # fed
+        T = H + L - 1
+        pred = self.net.sequence(states, batch.controls[:n, :T], batch.wind[:n, :T], H - 1)
+        out = {"mean": pred.mean[:, None]}
+        if pred.std is not None:
+            out["std"] = pred.std[:, None]
+        out.update({k: pred.extras[k][:, None] for k in keep})
+        current = states[:, H - 1:].reshape(-1, states.shape[-1])
+        return out, current, batch.future[:n, :L].reshape(n * L, 1, -1)
 
     def _stop_nonfinite(self, terms: dict[str, Tensor], batch: Window) -> None:
         """Raise `NonFiniteLossError` naming the loss terms and the batch's episodes."""

@@ -283,6 +283,24 @@ class NextStatePredictor(nn.Module):
         ref = x if self.history_frame == "increment" else stream.reference
         return self._predict(feats, x, c, w), StreamState(hidden, ref)
 
+    def sequence(self, states: Tensor, controls: Tensor, wind: Tensor, first: int
+                 ) -> Prediction:
+        """One-step predictions after every sample from `first` on, in one encoder pass.
+
+        The prediction after sample k uses the samples 0..k, as a stateful rollout that began
+        on the first `first` + 1 samples and was fed the recorded ones after them (teacher
+        forcing); the one after sample `first` is ``forward``'s on ``states[:, :first + 1]``.
+        Needs a stateful encoder in the increment frame (`StageSchedule`'s sequence training).
+
+        Shapes: states (B, T, 12), controls (B, T, 4), wind (B, T, 3) -> mean
+        (B * (T - first), 12), rows ordered sequence-major.
+        """
+        assert isinstance(self.encoder, GRUEncoder) and self.history_frame == "increment"
+        feats = self.encoder.sequence(self.features(states, controls, wind))[:, first:]
+        flat = lambda t: t[:, first:].reshape(-1, t.shape[-1])  # noqa: E731
+        return self._predict(feats.reshape(-1, feats.shape[-1]), flat(states), flat(controls),
+                             flat(wind))
+
     def _predict(self, feats: Tensor | None, x: Tensor, c: Tensor, w: Tensor) -> Prediction:
         """The next state from the encoder's features and the current sample (x, c, w)."""
         extras: dict[str, Tensor] = {}

@@ -18,9 +18,9 @@ class GRUEncoder(nn.Module):
     ``stateful=True`` (``model/encoder=gru_stateful``) lets a rollout encode the history once
     (`begin`) and then advance the hidden state by one GRU step per predicted sample
     (`advance`): O(H + K) for a K-step rollout instead of the window path's O(H K). The
-    predictor then feeds every sample in one fixed frame (the rollout's start sample), see
-    `NextStatePredictor.begin`. The weights are the same either way: the flag changes only
-    how a rollout drives them, never the one-step prediction.
+    predictor then feeds every sample in a frame that does not move (each sample against its
+    predecessor), see `NextStatePredictor.begin`. The weights are the same either way: the
+    flag changes only how a rollout drives them, never the one-step prediction.
     """
 
     #: whether this encoder can advance its state one sample at a time
@@ -51,6 +51,14 @@ class GRUEncoder(nn.Module):
         """One more sample. Shapes: x (B, F), h (layers, B, hidden) -> as `begin`."""
         _, h = self.gru(x[:, None], h)
         return h[-1], h
+
+    def sequence(self, x: Tensor) -> Tensor:
+        """The feature after every sample of a sequence (sequence training).
+
+        Shapes: x (B, T, F) -> (B, T, hidden); its [:, k] is `begin`'s feature of x[:, :k+1].
+        """
+        out, _ = self.gru(x)
+        return out
 
 
 class TCNEncoder(nn.Module):
