@@ -202,6 +202,23 @@ def test_sequence_training_that_would_not_be_exact_is_a_config_error(cfg, overri
         validate(cfg(*overrides))
 
 
+def test_a_stateful_checkpoint_from_before_history_frame_keeps_its_start_frame(cfg) -> None:
+    """Runs trained before the key existed used the start frame: they load and resume so."""
+    from ustar.runs import load_run
+
+    c = cfg("experiment=E5s", "eval=false")
+    run(c)
+    ckpt = Path(c.paths.output_dir) / "checkpoints" / "last.ckpt"
+    state = torch.load(ckpt, weights_only=True)
+    del state["hyper_parameters"]["net"]["history_frame"]  # as such a run wrote it
+    torch.save(state, ckpt)
+    assert load_run(c.paths.output_dir)[1].net.history_frame == "start"
+    with pytest.raises(ConfigError, match=r"differs in \['history_frame'\]"):
+        validate(cfg("experiment=E5s", f"ckpt_path={c.paths.output_dir}"))
+    validate(cfg("experiment=E5s", "model.net.history_frame=start",
+                 f"ckpt_path={c.paths.output_dir}"))
+
+
 class ZeroStd(nn.Module):
     """A variance head that predicts std 0 (heading-frame scale: its output times delta_std)."""
 

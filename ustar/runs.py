@@ -177,6 +177,7 @@ def load_run(run_dir: PathLike, checkpoint: str = "last"
     if not isinstance(hparams, dict):
         raise RunError(f"checkpoint {ckpt} holds no hyper_parameters (the network spec); "
                        f"{hint}")
+    hparams = {**hparams, "net": legacy_net(hparams.get("net"))}
     try:
         module = DynamicsModule(**hparams)
         module.load_state_dict(stored["state_dict"])
@@ -188,6 +189,20 @@ def load_run(run_dir: PathLike, checkpoint: str = "last"
     cfg = OmegaConf.load(config)
     assert isinstance(cfg, DictConfig)
     return cfg, module, ckpt
+
+
+def legacy_net(net: Any) -> Any:
+    """A checkpoint's network spec as it was trained, for specs that predate a key.
+
+    Stateful encoders trained before ``history_frame`` existed used the start-sample frame;
+    without this their checkpoints would load in today's default (increment) frame.
+    """
+    if not isinstance(net, dict):
+        return net
+    encoder = net.get("encoder")
+    if isinstance(encoder, dict) and encoder.get("stateful") and "history_frame" not in net:
+        return {**net, "history_frame": "start"}
+    return net
 
 
 @dataclass(frozen=True)

@@ -226,7 +226,7 @@ def check_integers(cfg: DictConfig) -> None:
 
 def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
     """The checkpoint to resume holds this config's network (not another variant's)."""
-    stored = runs.read_checkpoint(resume).get("hyper_parameters", {}).get("net")
+    stored = runs.legacy_net(runs.read_checkpoint(resume).get("hyper_parameters", {}).get("net"))
     wanted = to_plain(cfg.model.net)
     stored = stored if isinstance(stored, dict) else {}
     # a key the checkpoint predates (absent there) matches its null default here
