@@ -918,3 +918,21 @@ def test_coarse_fidelity_scales_derivatives_thrust_and_inertia(prior: C172Prior)
 def test_bad_fidelity_is_refused(spec: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         _direct(fidelity=spec)
+
+
+@pytest.mark.slow  # torch.compile's first call takes about a minute on 2 cores
+def test_compiled_prior_equals_the_eager_one_with_gradients() -> None:
+    """``compile=true`` (train.py) swaps in the compiled derivative under autograd only."""
+    eager, compiled = _build(), _build()
+    compiled.compiled = True
+    x, c, w = _wide_batch(256, torch.float32, seed=4)
+    xs = [x.clone().requires_grad_() for _ in range(2)]
+    weights = torch.randn(256, 12, generator=torch.Generator().manual_seed(5))
+    outs = [rk4_step(p, xi, c, w, DT) for p, xi in ((eager, xs[0]), (compiled, xs[1]))]
+    _assert_same(outs[1], outs[0], 1e-5)
+    for out in outs:
+        (out * weights).sum().backward()
+    torch.testing.assert_close(xs[1].grad, xs[0].grad, rtol=1e-4,
+                               atol=1e-5 * float(xs[0].grad.abs().max()))
+    with torch.no_grad():  # evaluation stays eager: bit for bit
+        assert torch.equal(compiled(x, c, w), eager(x, c, w))

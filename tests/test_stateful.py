@@ -267,3 +267,72 @@ def test_thread_count_default(monkeypatch) -> None:
     assert thread_count(None) == physical_cores() >= 1  # no Hydra launcher: the cores
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     assert thread_count(None) == 1
+
+
+def test_rollouts_begun_along_a_sequence_are_those_from_each_whole_history(e5s) -> None:
+    """Rollout i of `sequence_rollout` is `rollout` from the history up to its start."""
+    from ustar.models.rollout import sequence_rollout
+
+    net, states, controls, wind = e5s
+    H, L, K = 50, 6, 5
+    T = H + L - 1
+    with torch.no_grad():
+        out = sequence_rollout(net, states[:, :T], controls, wind, H - 1, K, ("gate",))
+        B = len(states)
+        assert out["mean"].shape == (B * L, K, 12) and out["gate"].shape == (B * L, K, 6)
+        for i in range(L):
+            h = H + i  # the history of rollout i: every sample up to its start
+            ref = rollout(net, states[:, :h], controls, wind, K, ("gate",))
+            rows = slice(i, None, L)  # sequence-major rows: b * L + i
+            for key in ("mean", "std", "gate"):
+                assert torch.allclose(out[key][rows], ref[key], rtol=1e-5, atol=1e-4), (i, key)
+        # the predictions are fed back: a rollout's later steps differ from teacher forcing
+        forced = net.sequence(states[:, :T + 1], controls[:, :T + 1], wind[:, :T + 1],
+                              H - 1).mean.view(B, L + 1, 12)
+        assert not torch.allclose(out["mean"].view(B, L, K, 12)[:, 0, 1], forced[:, 1],
+                                  atol=1e-6)
+
+
+def test_rollout_training_from_sequences_scores_its_windows_targets(cfg, e5s) -> None:
+    from ustar.callbacks.stage_schedule import StageSchedule
+    from ustar.data.windows import WindowDataset
+
+    c = cfg("experiment=E5s", "schedule.rollout_starts=4")
+    schedule = StageSchedule(to_plain(c.schedule.stages), rollout_starts=4)
+    assert schedule.max_targets == 8 + 3  # the last start's 8-step rollout
+    module: DynamicsModule = build(c.model)
+    module.net.load_state_dict(e5s[0].state_dict())
+    rollout_epoch = sum(schedule.epochs[:3])  # stage 4: 8-step rollouts
+    for epoch, want in ((0, 1), (rollout_epoch, 4)):
+        schedule.apply(module, epoch)
+        assert module.sequence == want
+    assert "4 starts per sequence" in schedule.describe(3)
+    module.log = module.log_dict = lambda *a, **k: None  # type: ignore[method-assign]
+    data = load_dataset(str(c.data.root), ["train"])
+    batch = WindowDataset(data.episodes("train"), 50, 11, stride=10).__getitems__(list(range(16)))
+    out, current, future = module._sequence_predictions(batch, ())
+    assert out["mean"].shape == (16, 8, 12) and current.shape == (16, 12)  # 4 windows x 4
+    assert torch.equal(current[:4], torch.cat([batch.states[0, -1:], batch.future[0, :3]]))
+    for i in range(4):  # rollout i of window 0 targets the 8 samples after its start
+        assert torch.equal(future[i], batch.future[0, i:i + 8])
+    loss = module.training_step(batch, 0)
+    assert math.isfinite(float(loss.detach()))
+
+
+def test_e5s_trains_with_rollouts_from_sequences_at_smoke_budget(cfg) -> None:
+    metrics = run(cfg("experiment=E5s", "schedule.sequence=4", "schedule.rollout_starts=4"))
+    assert math.isfinite(metrics["val/one_step_rmse"])
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (("experiment=E5", "schedule.rollout_starts=8"), "encoder is not stateful"),
+    (("experiment=E5s", "schedule.rollout_starts=8", "model.net.encoder.layers=2"),
+     "only a one-layer GRU exposes"),
+    (("experiment=E5s", "schedule.rollout_starts=8", "data.inputs.states=observed"),
+     "schedule.rollout_starts=1"),
+    (("experiment=E5s", "schedule.rollout_starts=-1"), "not an integer >= 1"),
+])
+def test_rollouts_from_sequences_that_would_not_be_exact_are_a_config_error(cfg, overrides,
+                                                                           message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg(*overrides))

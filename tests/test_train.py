@@ -398,6 +398,8 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     ("schedule.stages.0.train=[gate]", "does not have"),
     ("+schedule.stages.0.loss.nll=1.0", "needs a variance head"),
     ("+schedule.stages.0.loss.deriv=1.0", "needs horizon >= 2"),
+    ("compile=true", "has no such prior"),  # E2 is data only
+    ("compile=yes", "not true or false"),
 ])
 def test_config_errors_are_caught_before_training(cfg, override: str, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
@@ -413,3 +415,7 @@ def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
     folders = sorted(p.parent.name for p in tmp_path.glob("multirun/*/*/metrics.json"))
     assert folders == [f"data.generator=from_manifest,eval=False,experiment=E1,seed={seed},"
                        "trainer.enable_progress_bar=False" for seed in (1, 2)]
+
+
+def test_compile_is_accepted_for_a_variant_with_the_prior(cfg) -> None:
+    validate(cfg("experiment=E5s", "compile=true"))  # the compiled path: tests/test_physics.py

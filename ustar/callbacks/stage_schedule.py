@@ -15,7 +15,10 @@ of a stateful model train on sequences: each window served holds the history and
 ``sequence`` samples, one GRU pass over them gives a one-step prediction after every one of
 those samples (teacher-forced: the recorded states are fed), and a batch uses
 ``batch_size // sequence`` windows, so it still scores ``batch_size`` targets
-(`DynamicsModule.training_step`).
+(`DynamicsModule.training_step`). ``rollout_starts`` (``schedule.rollout_starts``; 1 =
+off) does the same in the rollout stages: one teacher-forced GRU pass over a window's
+history and its next ``rollout_starts - 1`` samples begins a rollout after each of those
+samples, ``batch_size // rollout_starts`` windows per batch.
 
 The active stage is a pure function of the epoch, so a resumed run re-applies its stage;
 one optimizer is built once and frozen parameters keep ``grad=None``.
@@ -50,17 +53,20 @@ class StageSchedule(L.Callback):
         epoch_scale: multiplies every stage's epochs (``budget=quick`` and ``smoke``).
         sequence: consecutive one-step targets per window in the one-step stages (1: one;
             see the module docstring).
+        rollout_starts: consecutive rollout starts per window in the rollout stages (1:
+            one).
     """
 
     def __init__(self, stages: list[dict[str, Any]], epoch_scale: float = 1.0,
-                 sequence: int = 1) -> None:
+                 sequence: int = 1, rollout_starts: int = 1) -> None:
         if not stages:
             raise ValueError("schedule.stages is empty: give at least one stage")
         if epoch_scale <= 0:
             raise ValueError(f"budget.epoch_scale={epoch_scale} must be > 0")
-        if isinstance(sequence, bool) or not isinstance(sequence, int) or sequence < 1:
-            raise ValueError(f"schedule.sequence={sequence}: not an integer >= 1 (1 turns "
-                             "sequence training off; e.g. schedule.sequence=32)")
+        for key, value in (("sequence", sequence), ("rollout_starts", rollout_starts)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"schedule.{key}={value}: not an integer >= 1 (1 turns "
+                                 f"sequence training off; e.g. schedule.{key}=32)")
         for i, stage in enumerate(stages):
             unknown = set(stage) - STAGE_KEYS
             if unknown:
@@ -84,6 +90,7 @@ class StageSchedule(L.Callback):
         self.stages = [dict(s) for s in stages]
         self.epoch_scale = float(epoch_scale)
         self.sequence = int(sequence)
+        self.rollout_starts = int(rollout_starts)
         self.epochs = [scaled_epochs(int(s["epochs"]), self.epoch_scale) for s in stages]
         self.applied: list[int] = []
         self.announced: int | None = None  # the stage whose start this process logged
@@ -100,15 +107,18 @@ class StageSchedule(L.Callback):
         losses = ", ".join(f"{k} {float(v):g}" for k, v in stage["loss"].items())
         gate = ", gate fixed" if stage.get("gate_fixed") else ""
         seq = self.sequence_of(stage)
-        sequence = f", sequences of {seq}" if seq > 1 else ""
+        sequence = ""
+        if seq > 1:
+            sequence = (f", sequences of {seq}" if int(stage.get("horizon", 1)) == 1
+                        else f", {seq} starts per sequence")
         return (f"stage {index + 1}/{len(self.stages)} ({stage.get('name')}): epochs "
                 f"{first}-{first + self.epochs[index] - 1}, trains {', '.join(trains)}; "
                 f"loss {losses}; horizon {int(stage.get('horizon', 1))}{sequence}, lr x"
                 f"{float(stage.get('lr_scale', 1.0)):g}{gate}")
 
     def sequence_of(self, stage: dict[str, Any]) -> int:
-        """Consecutive one-step targets per window in `stage`: `sequence` if one-step, else 1."""
-        return self.sequence if int(stage.get("horizon", 1)) == 1 else 1
+        """Consecutive starts per window in `stage`: `sequence` (one-step) or `rollout_starts`."""
+        return self.sequence if int(stage.get("horizon", 1)) == 1 else self.rollout_starts
 
     @property
     def total_epochs(self) -> int:
@@ -122,8 +132,8 @@ class StageSchedule(L.Callback):
 
     @property
     def max_targets(self) -> int:
-        """Future samples a training window must serve: the longest rollout or sequence."""
-        return max(max(int(s.get("horizon", 1)), self.sequence_of(s)) for s in self.stages)
+        """Future samples a training window must serve: its last start's rollout included."""
+        return max(int(s.get("horizon", 1)) + self.sequence_of(s) - 1 for s in self.stages)
 
     def stage_at(self, epoch: int) -> tuple[int, dict[str, Any]]:
         """(index, stage) active at `epoch` (0-based); past the end, the last stage."""

@@ -124,7 +124,8 @@ def make_schedule(cfg: DictConfig) -> StageSchedule | None:
                           "(schedule=two_stage) or set train=false")
     try:
         return StageSchedule(stages, epoch_scale=float(cfg.budget.epoch_scale),
-                             sequence=cfg.schedule.get("sequence", 1))
+                             sequence=cfg.schedule.get("sequence", 1),
+                             rollout_starts=cfg.schedule.get("rollout_starts", 1))
     except ValueError as err:
         raise ConfigError(str(err)) from err
 
@@ -146,35 +147,48 @@ def check_stages_against_model(schedule: StageSchedule, net: DictConfig) -> None
 
 
 def check_sequence(schedule: StageSchedule, cfg: DictConfig) -> None:
-    """Sequence training (``schedule.sequence`` > 1) needs what makes it exact.
+    """Sequence training (``schedule.sequence`` or ``schedule.rollout_starts`` > 1) must be exact.
 
     A stateful encoder in the increment frame, whose hidden state after a sequence's k-th
     sample is what a stateful rollout from that sample carries; clean input states, because
-    the recorded future states are fed as inputs; and batches of at least one sequence.
+    the recorded future states are fed as inputs; batches of at least one sequence; and, for
+    rollouts begun along a sequence, a one-layer GRU (the sequence pass yields the hidden
+    state after every sample only for the top layer).
     """
-    n = schedule.sequence
-    if n == 1:
-        return
+    for key, n in (("sequence", schedule.sequence), ("rollout_starts", schedule.rollout_starts)):
+        if n > 1:
+            _check_sequence_key(f"schedule.{key}={n}", n, cfg)
+    layers = int((cfg.model.net.get("encoder") or {}).get("layers", 1))
+    if schedule.rollout_starts > 1 and layers != 1:
+        raise ConfigError(f"schedule.rollout_starts={schedule.rollout_starts} begins rollouts "
+                          "from the hidden state after every sample of one GRU pass, which "
+                          f"only a one-layer GRU exposes, but model.net.encoder.layers={layers}: "
+                          "use model.net.encoder.layers=1, or schedule.rollout_starts=1")
+
+
+def _check_sequence_key(key: str, n: int, cfg: DictConfig) -> None:
+    """`check_sequence` for one key (``schedule.<name>=<n>``)."""
     encoder = cfg.model.net.get("encoder")
     stateful = encoder is not None and bool(encoder.get("stateful"))
+    off = key.split("=")[0] + "=1"
     if not stateful:
-        raise ConfigError(f"schedule.sequence={n} trains a stateful encoder on sequences, and "
+        raise ConfigError(f"{key} trains a stateful encoder on sequences, and "
                           f"{cfg.name}'s encoder is not stateful: use experiment=E5s (or "
-                          "model/encoder=gru_stateful), or schedule.sequence=1")
+                          f"model/encoder=gru_stateful), or {off}")
     frame = resolve_history_frame(cfg.model.net.get("history_frame"), stateful)
     if frame != "increment":
-        raise ConfigError(f"schedule.sequence={n} needs model.net.history_frame=increment "
+        raise ConfigError(f"{key} needs model.net.history_frame=increment "
                           f"(each sample against its predecessor); {frame} expresses a "
                           "sequence's samples in a frame that is not the one a one-step "
                           "prediction at each of them uses")
     states = (cfg.data.get("inputs") or {}).get("states", "clean")
     if states != "clean":
-        raise ConfigError(f"schedule.sequence={n} feeds the recorded future states as inputs, "
+        raise ConfigError(f"{key} feeds the recorded future states as inputs, "
                           f"which are the clean states, but data.inputs.states={states}: use "
-                          "data.inputs.states=clean, or schedule.sequence=1")
+                          f"data.inputs.states=clean, or {off}")
     if int(cfg.data.batch_size) < n:
-        raise ConfigError(f"schedule.sequence={n} is longer than data.batch_size="
-                          f"{cfg.data.batch_size} (a batch holds batch_size // sequence "
+        raise ConfigError(f"{key} is longer than data.batch_size="
+                          f"{cfg.data.batch_size} (a batch holds batch_size // {n} "
                           f"windows): use data.batch_size>={n}")
 
 
@@ -320,6 +334,13 @@ def validate(cfg: DictConfig) -> Plan:
                           f"physics prior, and {cfg.name} has no residual (it needs "
                           "model.net.physics and model.net.encoder: E3, E4, E5, E7, E9): use "
                           "such an experiment, or drop model.prior_penalty")
+    compile_physics = cfg.get("compile", False)
+    if not isinstance(compile_physics, bool):
+        raise ConfigError(f"compile={compile_physics}: not true or false")
+    if compile_physics and not str((physics or {}).get("_target_")).endswith(".C172Prior"):
+        raise ConfigError(f"compile=true compiles the c172x physics prior's derivative, and "
+                          f"{cfg.name} has no such prior (model.net.physics): drop compile, "
+                          "or use a variant with the prior (E1, E3-E5, E7-E9)")
     not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
     if not_stateful:
         raise ConfigError(not_stateful)
@@ -465,6 +486,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     L.seed_everything(int(cfg.seed), workers=True)
     datamodule = make_datamodule(cfg, plan.horizon)
     module: DynamicsModule = build(cfg.model)
+    if cfg.get("compile"):  # validated: the net has the c172x prior
+        module.net.physics.compiled = True
     datamodule.prepare_data()
     datamodule.setup("fit")
     assert datamodule.stats is not None

@@ -17,7 +17,7 @@ from ustar.errors import UserError
 from ustar.lit import losses
 from ustar.metrics import regression_metrics, z_scored
 from ustar.models.predictor import NextStatePredictor
-from ustar.models.rollout import rollout
+from ustar.models.rollout import rollout, sequence_rollout
 from ustar.types import DYNAMIC, STATE_NAMES, Window
 from ustar.utils.build import build
 
@@ -84,10 +84,11 @@ class DynamicsModule(L.LightningModule):
     def loss_terms(self, batch: Window) -> dict[str, Tensor]:
         """Roll out `horizon` steps (1 = one-step) and combine the active loss terms.
 
-        With ``sequence`` > 1 (a one-step stage of sequence training) the first
-        ``batch.size // sequence`` windows each give ``sequence`` teacher-forced one-step
-        predictions from one encoder pass (`NextStatePredictor.sequence`), scored as that
-        many one-step windows. ``prior_penalty`` adds `losses.prior_deviation`.
+        With ``sequence`` > 1 (sequence training: ``schedule.sequence`` in a one-step stage,
+        ``schedule.rollout_starts`` in a rollout stage) the first ``batch.size // sequence``
+        windows each begin ``sequence`` rollouts (teacher-forced one-step predictions at
+        horizon 1) from one encoder pass (`sequence_rollout`), scored as that many windows.
+        ``prior_penalty`` adds `losses.prior_deviation`.
         """
         keep = ("physics", "residual", "physics_raw") if self.prior_penalty else ()
         if self.sequence > 1:
@@ -108,22 +109,22 @@ class DynamicsModule(L.LightningModule):
 
     def _sequence_predictions(self, batch: Window, keep: tuple[str, ...]
                               ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
-        """Sequence training's predictions, as a one-step `rollout` of n * sequence windows.
+        """Sequence training's rollouts, shaped as a `rollout` of n * sequence windows.
 
-        Returns the rollout-shaped outputs (n * L, 1, .), the current states (n * L, 12) and
-        the targets (n * L, 1, 12).
+        Window b's rollout i starts after its sample H - 1 + i (its history's last sample,
+        then the recorded ones after it). Returns the rollout outputs (n * L, K, .), the
+        current states (n * L, 12) and the targets (n * L, K, 12).
         """
-        L, H = self.sequence, batch.history
+        L, H, K = self.sequence, batch.history, self.horizon
         n = max(1, batch.size // L)
-        states = torch.cat([batch.states[:n], batch.future[:n, :L - 1]], dim=1)  # fed
+        record = torch.cat([batch.states[:n], batch.future[:n, :L - 1 + K]], dim=1)
         T = H + L - 1
-        pred = self.net.sequence(states, batch.controls[:n, :T], batch.wind[:n, :T], H - 1)
-        out = {"mean": pred.mean[:, None]}
-        if pred.std is not None:
-            out["std"] = pred.std[:, None]
-        out.update({k: pred.extras[k][:, None] for k in keep})
-        current = states[:, H - 1:].reshape(-1, states.shape[-1])
-        return out, current, batch.future[:n, :L].reshape(n * L, 1, -1)
+        out = sequence_rollout(self.net, record[:, :T], batch.controls[:n, :T + K - 1],
+                               batch.wind[:n, :T + K - 1], H - 1, K, keep)
+        current = record[:, H - 1:T].reshape(-1, record.shape[-1])
+        # targets of rollout i: samples H + i .. H + i + K - 1
+        future = record[:, H:].unfold(1, K, 1).transpose(2, 3)  # (n, L, K, 12)
+        return out, current, future.reshape(n * L, K, -1)
 
     def _stop_nonfinite(self, terms: dict[str, Tensor], batch: Window) -> None:
         """Raise `NonFiniteLossError` naming the loss terms and the batch's episodes."""

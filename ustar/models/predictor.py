@@ -295,11 +295,33 @@ class NextStatePredictor(nn.Module):
         Shapes: states (B, T, 12), controls (B, T, 4), wind (B, T, 3) -> mean
         (B * (T - first), 12), rows ordered sequence-major.
         """
+        return self._sequence(states, controls, wind, first)[0]
+
+    def begin_sequence(self, states: Tensor, controls: Tensor, wind: Tensor, first: int
+                       ) -> tuple[Prediction, StreamState]:
+        """`sequence`, plus the stream state of a rollout begun after each of those samples.
+
+        Row i of the stream continues the rollout whose first prediction is row i of the
+        prediction, exactly as `begin` on that sample's whole history would (rollout
+        training from sequences, ``schedule.rollout_starts``). Needs a one-layer GRU: the
+        sequence pass gives every sample's hidden state only for the top layer.
+        """
+        pred, feats = self._sequence(states, controls, wind, first)
+        assert isinstance(self.encoder, GRUEncoder)
+        if self.encoder.gru.num_layers != 1:
+            raise ValueError("rollouts begun along a sequence need a one-layer GRU "
+                             f"(model.net.encoder.layers=1), not {self.encoder.gru.num_layers}")
+        reference = states[:, first:].reshape(-1, states.shape[-1])
+        return pred, StreamState(feats[None], reference)
+
+    def _sequence(self, states: Tensor, controls: Tensor, wind: Tensor, first: int
+                  ) -> tuple[Prediction, Tensor]:
+        """`sequence`'s prediction and the encoder features (B * (T - first), hidden) behind it."""
         assert isinstance(self.encoder, GRUEncoder) and self.history_frame == "increment"
         feats = self.encoder.sequence(self.features(states, controls, wind))[:, first:]
+        feats = feats.reshape(-1, feats.shape[-1])
         flat = lambda t: t[:, first:].reshape(-1, t.shape[-1])  # noqa: E731
-        return self._predict(feats.reshape(-1, feats.shape[-1]), flat(states), flat(controls),
-                             flat(wind))
+        return self._predict(feats, flat(states), flat(controls), flat(wind)), feats
 
     def _predict(self, feats: Tensor | None, x: Tensor, c: Tensor, w: Tensor) -> Prediction:
         """The next state from the encoder's features and the current sample (x, c, w)."""

@@ -17,11 +17,16 @@ generator: each of N particles per start draws its next state from the Gaussian 
 ``x + std * eps``, and feeds that draw back, so the particles spread as the errors of the
 model's own predictive distribution compound. The particles are rows of one batch
 (B * N), advanced together in one forward per step; there is no loop over particles.
+
+Rollouts along a sequence (`sequence_rollout`, ``schedule.rollout_starts``) are the
+stateful rollouts of rollout training, begun after each of L consecutive recorded samples
+from one teacher-forced encoder pass over them, instead of one encoder pass per start.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -113,6 +118,47 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     if fed:
         out["sample"] = torch.stack(fed, 1)
     out.update({k: torch.stack(v, 1) for k, v in extras.items()})
+    return out
+
+
+def sequence_rollout(net: Any, states: Tensor, controls: Tensor, wind: Tensor, first: int,
+                     steps: int, keep: tuple[str, ...] = ()) -> dict[str, Tensor]:
+    """Stateful rollouts begun after every sample of a sequence from `first` on.
+
+    One teacher-forced encoder pass over the recorded `states` (``net.begin_sequence``)
+    gives the first prediction of L = T - `first` rollouts and their stream states; each
+    then feeds its own predicted mean back (``net.advance``), all L x B in one batch. Row
+    ``b * L + i`` is the rollout from sample ``first + i`` of sequence b, the same as
+    `rollout` from that sample's whole history (``states[b, :first + i + 1]``).
+
+    Args:
+        net: a stateful predictor (``net.stateful``) in the increment frame.
+        states: the recorded samples (B, T, 12): a history and the L - 1 samples after it.
+        controls: (B, >= T + steps - 1, 4), the record from the first sample on.
+        wind: (B, >= T + steps - 1, 3), likewise.
+        first: the sample after which the first rollout begins (the history's last, H - 1).
+        steps: the predicted samples of each rollout.
+        keep: as for `rollout`.
+
+    Returns:
+        As `rollout`, with B * L rows.
+    """
+    B, T, _ = states.shape
+    L = T - first
+    if controls.shape[1] < T + steps - 1 or wind.shape[1] < T + steps - 1:
+        raise ValueError(f"{steps}-step rollouts from the last {L} of {T} samples need "
+                         f"{T + steps - 1} control and wind samples, got {controls.shape[1]}")
+    pred, stream = net.begin_sequence(states, controls[:, :T], wind[:, :T], first)
+    preds = [pred]
+    for j in range(1, steps):  # every rollout feeds its sample first + i + j at step j
+        c = controls[:, first + j:first + j + L].reshape(B * L, -1)
+        w = wind[:, first + j:first + j + L].reshape(B * L, -1)
+        pred, stream = net.advance(stream, pred.mean, c, w)
+        preds.append(pred)
+    out = {"mean": torch.stack([p.mean for p in preds], 1)}
+    if preds[0].std is not None:
+        out["std"] = torch.stack([p.std for p in preds], 1)
+    out.update({k: torch.stack([p.extras[k] for p in preds], 1) for k in keep})
     return out
 
 

@@ -55,7 +55,8 @@ class GRUEncoder(nn.Module):
     def sequence(self, x: Tensor) -> Tensor:
         """The feature after every sample of a sequence (sequence training).
 
-        Shapes: x (B, T, F) -> (B, T, hidden); its [:, k] is `begin`'s feature of x[:, :k+1].
+        Shapes: x (B, T, F) -> (B, T, hidden); its [:, k] is `begin`'s feature of x[:, :k+1]
+        and, with one layer, also its hidden state.
         """
         out, _ = self.gru(x)
         return out

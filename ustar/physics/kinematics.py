@@ -88,7 +88,8 @@ def _basis(euler: Tensor, with_ict: bool) -> Tensor:
     return torch.cat((cos, torch.sin(angles), cos[..., 1:2].reciprocal()), dim=-1)
 
 
-def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
+def attitude_matrices(euler: Tensor, which: tuple[str, ...],
+                      plan: tuple[Tensor, Tensor] | None = None) -> Tensor:
     """Stacked attitude matrices at `euler`: any of ``"R"``, ``"RT"`` and ``"E"``.
 
     ``"R"`` body to NED, ``"RT"`` NED to body, ``"E"`` body rates to Euler-angle rates
@@ -97,6 +98,8 @@ def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
     Args:
         euler: (phi, theta, psi) [rad].
         which: the matrices, in output order.
+        plan: ``_gather_plan(which, euler)``, looked up here when None (a compiled caller
+            passes it in: the cache lookup cannot be traced).
 
     Returns:
         The matrices stacked on axis -3.
@@ -105,7 +108,7 @@ def attitude_matrices(euler: Tensor, which: tuple[str, ...]) -> Tensor:
         euler: (..., 3)  ->  (..., len(which), 3, 3)
     """
     n = 9 * len(which)
-    index, sign = _gather_plan(which, euler)
+    index, sign = _gather_plan(which, euler) if plan is None else plan
     factors = _basis(euler, "E" in which).index_select(-1, index)
     terms = factors[..., : 2 * n] * factors[..., 2 * n : 4 * n] * factors[..., 4 * n :]
     entries = torch.addcmul(terms[..., :n], terms[..., n:], sign)

@@ -24,7 +24,12 @@ from torch import Tensor, nn
 
 from ustar.physics.aero import AERO_COEFFICIENTS, SurfaceMap, aero_forces_moments
 from ustar.physics.atmosphere import isa_density
-from ustar.physics.kinematics import _check_last_dim, attitude_matrices, body_to_ned
+from ustar.physics.kinematics import (
+    _check_last_dim,
+    _gather_plan,
+    attitude_matrices,
+    body_to_ned,
+)
 from ustar.types import (
     ATTITUDE,
     CONTROL_DIM,
@@ -207,6 +212,8 @@ class C172Prior(nn.Module):
         else:
             self.register_buffer("coefficients", values)
         self._static_cache: tuple | None = None  # see `_fast_matrices`
+        # torch.compile the derivative under autograd (training; train.py's `compile`)
+        self.compiled = False
         self._coefficient_cache: tuple | None = None
 
     # ------------------------------------------------------------------ pieces
@@ -443,12 +450,24 @@ class C172Prior(nn.Module):
                                         torch.promote_types(wind.dtype, self.mass_kg.dtype))
             state, control, wind = state.to(dtype), control.to(dtype), wind.to(dtype)
         k = self._fast_matrices(dtype, state.device)
+        plan = _gather_plan(("R", "E"), state)
+        if self.compiled and torch.is_grad_enabled():
+            return _compiled_derivative()(self, state, control, wind, k, plan)
+        return self._derivative(state, control, wind, k, plan)
 
+    def _derivative(self, state: Tensor, control: Tensor, wind: Tensor,
+                    k: dict[str, Tensor], plan: tuple[Tensor, Tensor]) -> Tensor:
+        """`forward` on broadcast inputs of one dtype, its matrices `k` and attitude `plan`.
+
+        Pure tensor code (the caches are read by `forward`), so ``torch.compile`` traces it
+        whole (``compiled``).
+        """
+        batch = state.shape[:-1]
         # Attitude: (R uvw, E omega) in one product, then R^T wind. (Every tensor here stays
         # under 32768 elements at batch 256: a larger one starts the thread pool, which costs
         # more than it saves at this size.)
         uvw, omega = state[..., VELOCITY], state[..., RATES]
-        mats = attitude_matrices(state[..., ATTITUDE], ("R", "E"))  # (..., 2, 3, 3)
+        mats = attitude_matrices(state[..., ATTITUDE], ("R", "E"), plan)  # (..., 2, 3, 3)
         kin = (mats @ state[..., DYNAMIC].view(*batch, 2, 3, 1)).view(*batch, 6)
         air = uvw - (wind.unsqueeze(-2) @ mats[..., 0, :, :]).view(*batch, 3)  # v - R^T wind
 
@@ -492,6 +511,16 @@ class C172Prior(nn.Module):
             return F.linear(torch.cat((*inputs, tail), dim=-1), k["eom_full"])
         return F.linear(torch.cat((*inputs, speeds, throttle, throttle * throttle), dim=-1),
                         k["eom"], k["eom_bias"])
+
+
+_COMPILED: list[Any] = []
+
+
+def _compiled_derivative() -> Any:
+    """`C172Prior._derivative` compiled by ``torch.compile`` (inductor), built once."""
+    if not _COMPILED:
+        _COMPILED.append(torch.compile(C172Prior._derivative))
+    return _COMPILED[0]
 
 
 def _aero_tables() -> tuple[list[list[int]], list[list[float]]]:
