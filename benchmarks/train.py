@@ -164,15 +164,19 @@ def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: in
 
 
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
-                  batch_size: int, full: dict, sequence: int = 1) -> float:
+                  batch_size: int, full: dict, sequence: int = 1,
+                  rollout_starts: int = 1) -> float:
     """Seconds of a budget=full training run of `experiment`, estimated from measured step times.
 
     Per stage: measured seconds per training step x full training batches per epoch + the
-    validation pass, x epochs. `sequence` > 1: with ``schedule.sequence=sequence``.
+    validation pass, x epochs. `sequence`, `rollout_starts` > 1: with
+    ``schedule.sequence=sequence`` and ``schedule.rollout_starts=rollout_starts``.
     """
-    cfg = compose_experiment(experiment, f"schedule.sequence={sequence}")
+    cfg = compose_experiment(experiment, f"schedule.sequence={sequence}",
+                             f"schedule.rollout_starts={rollout_starts}")
     stages = [dict(s) for s in cfg.schedule.stages]
-    schedule = StageSchedule(stages, float(cfg.budget.epoch_scale), sequence=sequence)
+    schedule = StageSchedule(stages, float(cfg.budget.epoch_scale), sequence=sequence,
+                             rollout_starts=rollout_starts)
     samples = round(full["episode_s"] / full["dt"]) + 1
     H = int(cfg.data.history)
     # training windows are cut for the schedule's longest horizon (train.py's datamodule)
@@ -189,7 +193,8 @@ def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: i
         val_s = validation_seconds(module, dm, 5)
         epoch_s = train_batches * step_s + val_batches * val_s
         total += schedule.epochs[i] * epoch_s
-        name = experiment if sequence == 1 else f"{experiment}+seq{sequence}"
+        name = experiment + (f"+seq{sequence}" if sequence > 1 else "") + (
+            f"+starts{rollout_starts}" if rollout_starts > 1 else "")
         print(f"  {name:4s} stage {i + 1} {stage['name']:20s} {schedule.epochs[i]:4d} "
               f"epochs x ({train_batches} steps x {1e3 * step_s:7.1f} ms + {val_batches} val "
               f"batches x {1e3 * val_s:5.1f} ms) = {schedule.epochs[i] * epoch_s / 60:6.1f} "
@@ -213,6 +218,9 @@ def main() -> None:
                         help="variants of the full-protocol estimate ('' for none)")
     parser.add_argument("--sequence", type=int, default=1,
                         help="also estimate E5s with schedule.sequence=N (sequence training)")
+    parser.add_argument("--rollout-starts", type=int, default=1,
+                        help="with --sequence: that estimate also with "
+                             "schedule.rollout_starts=N (E5sr: --sequence 32 --rollout-starts 16)")
     parser.add_argument("--skip-lightning", action="store_true",
                         help="leave out the Lightning against plain table")
     parser.add_argument("--json", action="store_true",
@@ -228,7 +236,8 @@ def main() -> None:
         generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
                                                  "subsets.val.count=1"]), root, workers=None,
                          progress=False)
-    dm = FlightDataModule(root, horizon=max([8, *horizons, args.sequence]),
+    dm = FlightDataModule(root, horizon=max([8 + args.rollout_starts - 1, *horizons,
+                                             args.sequence]),
                           batch_size=args.batch_size)
     dm.setup()
     batches: list = []
@@ -257,8 +266,10 @@ def main() -> None:
         result[f"{experiment.lower()}_full_estimate_s"] = round(full_estimate(
             experiment, dm, batches, args.horizon_steps, args.batch_size, full), 1)
     if args.sequence > 1:
-        result[f"e5s_seq{args.sequence}_full_estimate_s"] = round(full_estimate(
-            "E5s", dm, batches, args.horizon_steps, args.batch_size, full, args.sequence), 1)
+        starts = f"_starts{args.rollout_starts}" if args.rollout_starts > 1 else ""
+        result[f"e5s_seq{args.sequence}{starts}_full_estimate_s"] = round(full_estimate(
+            "E5s", dm, batches, args.horizon_steps, args.batch_size, full, args.sequence,
+            args.rollout_starts), 1)
     if args.skip_lightning:
         report_memory(result, args.json)
         return
