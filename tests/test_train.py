@@ -419,3 +419,16 @@ def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
 
 def test_compile_is_accepted_for_a_variant_with_the_prior(cfg) -> None:
     validate(cfg("experiment=E5s", "compile=true"))  # the compiled path: tests/test_physics.py
+
+
+def test_every_epoch_logs_its_wall_time(cfg) -> None:
+    """``time/epoch_s`` per epoch: what benchmarks/full_protocol.py reads."""
+    import csv
+
+    c = cfg("experiment=E2", "logger=csv")
+    run(c)
+    with (Path(c.paths.output_dir) / "csv" / "metrics.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    times = {int(r["epoch"]): float(r["time/epoch_s"]) for r in rows if r.get("time/epoch_s")}
+    assert sorted(times) == [0, 1]  # E2's two stages, one epoch each at the smoke budget
+    assert all(t > 0 for t in times.values())

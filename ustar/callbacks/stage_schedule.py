@@ -27,6 +27,7 @@ one optimizer is built once and frozen parameters keep ``grad=None``.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Collection
 from typing import Any
 
@@ -176,7 +177,8 @@ class StageSchedule(L.Callback):
         self.apply(pl_module, trainer.current_epoch)
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        """Apply the epoch's stage and log it."""
+        """Apply the epoch's stage and log it; start the epoch's clock."""
+        self._epoch_start = time.perf_counter()
         assert isinstance(pl_module, DynamicsModule)
         index = self.apply(pl_module, trainer.current_epoch)
         if not self.applied or self.applied[-1] != index:
@@ -187,6 +189,15 @@ class StageSchedule(L.Callback):
             log.info("%s", self.describe(index, present))
         pl_module.log("train/stage", float(index + 1), on_step=False, on_epoch=True)
         pl_module.log("train/horizon", float(pl_module.horizon), on_step=False, on_epoch=True)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Log ``time/epoch_s``: the epoch's wall time, its validation pass included.
+
+        (Lightning runs the epoch-end validation before this hook.) What
+        ``benchmarks/full_protocol.py`` reads to time every stage of the real run.
+        """
+        pl_module.log("time/epoch_s", time.perf_counter() - self._epoch_start, on_step=False,
+                      on_epoch=True)
 
     def state_dict(self) -> dict[str, Any]:
         """Stages run so far (a record, not needed to resume)."""
