@@ -170,7 +170,7 @@ def earlier_conversion(paths: dict[str, Path]) -> None:
 
 
 #: (key, value, slow): train.py keys that must be refused before the run folder is used.
-BAD_INTEGERS = [("seed", "abc", False), ("seed", "-1", True), ("data.batch_size", "0", False),
+BAD_INTEGERS = [("seed", "abc", False), ("seed", "-1", True), ("data.batch_size", "0", True),
                 ("data.train_stride", "0", True), ("data.num_workers", "-1", True)]
 
 RUN_CASES: list[Case] = [

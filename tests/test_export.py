@@ -74,8 +74,10 @@ def windows(tiny_root: Path) -> tuple[torch.Tensor, ...]:
     return tuple(torch.from_numpy(np.stack(a)).float() for a in (states, controls, wind))
 
 
-@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize(("variant", "fmt"), [
+    # ONNX export takes about 20 s a variant: E5's (the richest) runs by default, the rest -m slow
+    pytest.param(v, f, marks=[pytest.mark.slow] * (f == "onnx" and v != "E5"))
+    for v in VARIANTS for f in ("onnx", "torchscript")])
 def test_export_matches_pytorch_on_real_windows(variant: str, fmt: str, runs, exported,
                                                 windows) -> None:
     path = exported(variant, fmt)

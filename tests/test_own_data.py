@@ -185,7 +185,7 @@ def test_missing_or_too_small_folders_are_refused_before_any_work(px4_root: Path
 
 
 # -- training end to end ------------------------------------------------------------------
-@pytest.mark.parametrize("experiment", ["E2", "E5"])
+@pytest.mark.parametrize("experiment", [pytest.param("E2", marks=pytest.mark.slow), "E5"])
 def test_train_on_converted_flights(px4_root: Path, tmp_path: Path, experiment: str) -> None:
     out = tmp_path / "run"
     cfg = own_cfg(px4_root, out, f"experiment={experiment}")

@@ -144,6 +144,7 @@ def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path
     assert "train_shuffle_state" in resumed["FlightDataModule"]
 
 
+@pytest.mark.slow  # two spawned processes: about 40 s on 2 cores
 def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: Path) -> None:
     """trainer=ddp (gloo, 2 spawned CPU processes) trains what one process trains.
 
