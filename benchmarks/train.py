@@ -20,6 +20,10 @@ The full-protocol estimates come from measured per-stage epoch times.
    ratio including Trainer set-up and teardown (fixed costs that a short benchmark
    inflates), seconds per full-protocol epoch and peak memory (RSS).
 
+Its full-protocol estimates time plain-loop steps, on tiny data by default: they have come
+out 20-40 % short of real runs here. ``benchmarks/full_protocol.py`` times one real epoch of
+every stage instead, the estimate to trust.
+
     python benchmarks/train.py                 # tiny generated data (seconds to make)
     python benchmarks/train.py --root DIR      # an existing dataset folder
     python benchmarks/train.py --json          # also one machine-readable JSON line
