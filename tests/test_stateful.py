@@ -157,22 +157,32 @@ def test_sequence_predictions_are_the_teacher_forced_stateful_ones(e5s) -> None:
             assert torch.allclose(std[:, j], pred.std, rtol=1e-5, atol=1e-6), j
 
 
+def _module_and_batch(c, e5s, targets: int, count: int) -> tuple[DynamicsModule, object]:
+    """`c`'s module with the `e5s` weights, logging off, and `count` training windows.
+
+    The windows serve `targets` future samples (``schedule.max_targets``).
+    """
+    from ustar.data.windows import WindowDataset
+
+    module: DynamicsModule = build(c.model)
+    module.net.load_state_dict(e5s[0].state_dict())
+    module.log = module.log_dict = lambda *a, **k: None  # type: ignore[method-assign]
+    data = load_dataset(str(c.data.root), ["train"])
+    windows = WindowDataset(data.episodes("train"), 50, targets, stride=10)
+    return module, windows.__getitems__(list(range(count)))
+
+
 def test_sequence_training_scores_batch_size_targets_per_step(cfg, e5s) -> None:
     from ustar.callbacks.stage_schedule import StageSchedule
-    from ustar.data.windows import WindowDataset
 
     c = cfg("experiment=E5s", "schedule.sequence=8")
     schedule = StageSchedule(to_plain(c.schedule.stages), sequence=8)
     assert schedule.max_targets == 8 and schedule.max_horizon == 8
-    module: DynamicsModule = build(c.model)
-    module.net.load_state_dict(e5s[0].state_dict())
+    module, batch = _module_and_batch(c, e5s, schedule.max_targets, 32)
     for epoch, want in ((0, 8), (sum(schedule.epochs[:3]), 1)):  # one-step, then 8-step
         schedule.apply(module, epoch)
         assert module.sequence == want
     schedule.apply(module, 0)
-    module.log = module.log_dict = lambda *a, **k: None  # type: ignore[method-assign]
-    data = load_dataset(str(c.data.root), ["train"])
-    batch = WindowDataset(data.episodes("train"), 50, 8, stride=10).__getitems__(list(range(32)))
     out, current, future = module._sequence_predictions(batch, ())
     assert out["mean"].shape == (32, 1, 12) and current.shape == (32, 12)  # 4 windows x 8
     assert torch.equal(current[:8], torch.cat([batch.states[0, -1:], batch.future[0, :7]]))
@@ -195,6 +205,12 @@ def test_e5s_trains_with_sequences_at_smoke_budget(cfg) -> None:
     (("experiment=E5s", "schedule.sequence=64", "data.batch_size=16"),
      "longer than data.batch_size=16"),
     (("experiment=E5s", "schedule.sequence=0"), "not an integer >= 1"),
+    (("experiment=E5", "schedule.rollout_starts=8"), "encoder is not stateful"),
+    (("experiment=E5s", "schedule.rollout_starts=8", "model.net.encoder.layers=2"),
+     "only a one-layer GRU exposes"),
+    (("experiment=E5s", "schedule.rollout_starts=8", "data.inputs.states=observed"),
+     "schedule.rollout_starts=1"),
+    (("experiment=E5s", "schedule.rollout_starts=-1"), "not an integer >= 1"),
 ])
 def test_sequence_training_that_would_not_be_exact_is_a_config_error(cfg, overrides,
                                                                      message) -> None:
@@ -295,21 +311,16 @@ def test_rollouts_begun_along_a_sequence_are_those_from_each_whole_history(e5s) 
 
 def test_rollout_training_from_sequences_scores_its_windows_targets(cfg, e5s) -> None:
     from ustar.callbacks.stage_schedule import StageSchedule
-    from ustar.data.windows import WindowDataset
 
     c = cfg("experiment=E5s", "schedule.rollout_starts=4")
     schedule = StageSchedule(to_plain(c.schedule.stages), rollout_starts=4)
     assert schedule.max_targets == 8 + 3  # the last start's 8-step rollout
-    module: DynamicsModule = build(c.model)
-    module.net.load_state_dict(e5s[0].state_dict())
+    module, batch = _module_and_batch(c, e5s, schedule.max_targets, 16)
     rollout_epoch = sum(schedule.epochs[:3])  # stage 4: 8-step rollouts
     for epoch, want in ((0, 1), (rollout_epoch, 4)):
         schedule.apply(module, epoch)
         assert module.sequence == want
     assert "4 starts per sequence" in schedule.describe(3)
-    module.log = module.log_dict = lambda *a, **k: None  # type: ignore[method-assign]
-    data = load_dataset(str(c.data.root), ["train"])
-    batch = WindowDataset(data.episodes("train"), 50, 11, stride=10).__getitems__(list(range(16)))
     out, current, future = module._sequence_predictions(batch, ())
     assert out["mean"].shape == (16, 8, 12) and current.shape == (16, 12)  # 4 windows x 4
     assert torch.equal(current[:4], torch.cat([batch.states[0, -1:], batch.future[0, :3]]))
@@ -322,17 +333,3 @@ def test_rollout_training_from_sequences_scores_its_windows_targets(cfg, e5s) ->
 def test_e5s_trains_with_rollouts_from_sequences_at_smoke_budget(cfg) -> None:
     metrics = run(cfg("experiment=E5s", "schedule.sequence=4", "schedule.rollout_starts=4"))
     assert math.isfinite(metrics["val/one_step_rmse"])
-
-
-@pytest.mark.parametrize(("overrides", "message"), [
-    (("experiment=E5", "schedule.rollout_starts=8"), "encoder is not stateful"),
-    (("experiment=E5s", "schedule.rollout_starts=8", "model.net.encoder.layers=2"),
-     "only a one-layer GRU exposes"),
-    (("experiment=E5s", "schedule.rollout_starts=8", "data.inputs.states=observed"),
-     "schedule.rollout_starts=1"),
-    (("experiment=E5s", "schedule.rollout_starts=-1"), "not an integer >= 1"),
-])
-def test_rollouts_from_sequences_that_would_not_be_exact_are_a_config_error(cfg, overrides,
-                                                                           message) -> None:
-    with pytest.raises(ConfigError, match=message):
-        validate(cfg(*overrides))
