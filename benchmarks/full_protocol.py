@@ -4,9 +4,9 @@ Runs ``train.py experiment=<E> budget=full eval=false`` with every stage cut to 
 the real data module, Lightning loop, callbacks and validation pass, on the full dataset.
 Each epoch's wall time (``time/epoch_s``, which `StageSchedule` logs, its validation pass
 included) times that stage's configured epochs, summed over the stages, is the estimate.
-One epoch per stage carries this machine's epoch-to-epoch noise (about 20 % on a shared
-2-core machine); Trainer set-up, the first epoch's warm-up and the final evaluation are
-not in it.
+One epoch per stage carries this machine's epoch-to-epoch noise (about 10-20 % on a shared
+2-core machine), and the first stage's epoch its warm-up too; Trainer set-up and the final
+evaluation are not in it.
 
     python benchmarks/full_protocol.py --experiment E5sr                  # 2-3 minutes
     python benchmarks/full_protocol.py --experiment E5 --threads 2 --json # about 11 minutes

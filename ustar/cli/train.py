@@ -157,7 +157,7 @@ def check_sequence(schedule: StageSchedule, cfg: DictConfig) -> None:
     """
     for key, n in (("sequence", schedule.sequence), ("rollout_starts", schedule.rollout_starts)):
         if n > 1:
-            _check_sequence_key(f"schedule.{key}={n}", n, cfg)
+            _check_sequence_key(key, n, cfg)
     layers = int((cfg.model.net.get("encoder") or {}).get("layers", 1))
     if schedule.rollout_starts > 1 and layers != 1:
         raise ConfigError(f"schedule.rollout_starts={schedule.rollout_starts} begins rollouts "
@@ -166,11 +166,11 @@ def check_sequence(schedule: StageSchedule, cfg: DictConfig) -> None:
                           "use model.net.encoder.layers=1, or schedule.rollout_starts=1")
 
 
-def _check_sequence_key(key: str, n: int, cfg: DictConfig) -> None:
-    """`check_sequence` for one key (``schedule.<name>=<n>``)."""
+def _check_sequence_key(name: str, n: int, cfg: DictConfig) -> None:
+    """`check_sequence` for one key, ``schedule.<name>=<n>``."""
     encoder = cfg.model.net.get("encoder")
     stateful = encoder is not None and bool(encoder.get("stateful"))
-    off = key.split("=")[0] + "=1"
+    key, off = f"schedule.{name}={n}", f"schedule.{name}=1"
     if not stateful:
         raise ConfigError(f"{key} trains a stateful encoder on sequences, and "
                           f"{cfg.name}'s encoder is not stateful: use experiment=E5s (or "

@@ -306,11 +306,11 @@ class NextStatePredictor(nn.Module):
         training from sequences, ``schedule.rollout_starts``). Needs a one-layer GRU: the
         sequence pass gives every sample's hidden state only for the top layer.
         """
-        pred, feats = self._sequence(states, controls, wind, first)
         assert isinstance(self.encoder, GRUEncoder)
         if self.encoder.gru.num_layers != 1:
             raise ValueError("rollouts begun along a sequence need a one-layer GRU "
                              f"(model.net.encoder.layers=1), not {self.encoder.gru.num_layers}")
+        pred, feats = self._sequence(states, controls, wind, first)
         reference = states[:, first:].reshape(-1, states.shape[-1])
         return pred, StreamState(feats[None], reference)
 

@@ -69,10 +69,8 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     if controls.shape[1] < H + steps - 1 or wind.shape[1] < H + steps - 1:
         raise ValueError(f"a {steps}-step rollout from a history of {H} needs "
                          f"{H + steps - 1} control and wind samples, got {controls.shape[1]}")
-    means: list[Tensor] = []
-    stds: list[Tensor] = []
+    preds: list[Prediction] = []
     fed: list[Tensor] = []
-    extras: dict[str, list[Tensor]] = {k: [] for k in keep}
     stateful = bool(getattr(net, "stateful", False))
     buffer = None
     if not torch.is_grad_enabled() and not stateful:
@@ -89,11 +87,7 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
             if buffer is not None:
                 window = buffer[:, j:j + H]
             pred = net(window, controls[:, j:j + H], wind[:, j:j + H])
-        means.append(pred.mean)
-        if pred.std is not None:
-            stds.append(pred.std)
-        for k in keep:
-            extras[k].append(pred.extras[k])
+        preds.append(pred)
         nxt = pred.mean
         if generator is not None:
             if pred.std is None:
@@ -112,12 +106,9 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
             buffer[:, H + j] = nxt
         else:
             window = torch.cat([window[:, 1:], nxt[:, None]], dim=1)
-    out = {"mean": torch.stack(means, 1)}
-    if stds:
-        out["std"] = torch.stack(stds, 1)
+    out = _stacked(preds, keep)
     if fed:
         out["sample"] = torch.stack(fed, 1)
-    out.update({k: torch.stack(v, 1) for k, v in extras.items()})
     return out
 
 
@@ -155,6 +146,11 @@ def sequence_rollout(net: Any, states: Tensor, controls: Tensor, wind: Tensor, f
         w = wind[:, first + j:first + j + L].reshape(B * L, -1)
         pred, stream = net.advance(stream, pred.mean, c, w)
         preds.append(pred)
+    return _stacked(preds, keep)
+
+
+def _stacked(preds: list[Prediction], keep: tuple[str, ...]) -> dict[str, Tensor]:
+    """A rollout's per-step predictions stacked on axis 1: ``mean``, ``std`` if any, `keep`."""
     out = {"mean": torch.stack([p.mean for p in preds], 1)}
     if preds[0].std is not None:
         out["std"] = torch.stack([p.std for p in preds], 1)

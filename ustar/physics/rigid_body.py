@@ -14,6 +14,7 @@ heading enters only through the wind.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -513,14 +514,10 @@ class C172Prior(nn.Module):
                         k["eom"], k["eom_bias"])
 
 
-_COMPILED: list[Any] = []
-
-
+@functools.cache
 def _compiled_derivative() -> Any:
     """`C172Prior._derivative` compiled by ``torch.compile`` (inductor), built once."""
-    if not _COMPILED:
-        _COMPILED.append(torch.compile(C172Prior._derivative))
-    return _COMPILED[0]
+    return torch.compile(C172Prior._derivative)
 
 
 def _aero_tables() -> tuple[list[list[int]], list[list[float]]]:
