@@ -186,12 +186,14 @@ def settings() -> dict:
 
 
 def test_run_evaluation_writes_rollout_keys_calibration_and_figures(runs, settings,
-                                                                     tmp_path: Path) -> None:
+                                                                     tmp_path: Path,
+                                                                     capsys) -> None:
     from ustar.eval.run import evaluate_run
 
     run_dir = tmp_path / "e5"
     shutil.copytree(runs["e5_a"], run_dir)
     m = evaluate_run(run_dir, settings, ["test", "ood_wind"], out_dir=tmp_path / "out")
+    assert "evaluating" not in capsys.readouterr().err  # progress=False: no bar
     for s in ("test", "ood_wind"):
         for h in ("0.5s", "1s"):
             for g in UNCERTAINTY_GROUPS:
@@ -209,9 +211,18 @@ def test_run_evaluation_writes_rollout_keys_calibration_and_figures(runs, settin
     assert "## Rollout uncertainty (Table 8, rollout half)" in report
     assert "### PICP95 velocity [-]" in report and "### MPIW95 position [m]" in report
     # the stored fit is applied again: same seed, same metrics
-    again = evaluate_run(run_dir, settings, ["test"], out_dir=tmp_path / "again")
+    again = evaluate_run(run_dir, settings, ["test"], out_dir=tmp_path / "again",
+                         progress=True)
     keys = [k for k in again if k.startswith("test/rollout_picp95")]
     assert keys and all(again[k] == m[k] for k in keys)
+    # the bar counts the calibration, test's one-step, rollouts and multi-start, the stored
+    # rollout fit and test's sampled rollouts, the figures and report: 7 phases, all done
+    bar = capsys.readouterr().err
+    assert "evaluating E5" in bar and "7/7" in bar
+    for phase in ("calibration", "test one-step", "test rollouts", "test multi-start",
+                  "test sampled rollouts", "figures and report"):
+        assert f"{phase} done" in bar, phase
+    assert bar.index("test multi-start done") < bar.index("test sampled rollouts done")
 
 
 def test_sampling_true_for_a_run_without_variance_head_is_refused(runs, settings) -> None:

@@ -74,7 +74,7 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     if cfg.checkpoint != "last":  # another model than the run's final one: its own folder
         out = out / f"checkpoint={cfg.checkpoint}"
     metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out,
-                           checkpoint=str(cfg.checkpoint))
+                           checkpoint=str(cfg.checkpoint), progress=bool(cfg.progress))
     print(f"evaluation written to {out} (report.md, metrics.json, figures/)")
     return metrics
 

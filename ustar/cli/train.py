@@ -545,7 +545,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if cfg.eval:  # the full evaluation protocol (SPEC §4) into RUN_DIR/eval/
         from ustar.eval.run import evaluate_run
 
-        evaluated = evaluate_run(out, to_plain(cfg.evaluation))
+        evaluated = evaluate_run(out, to_plain(cfg.evaluation),
+                                 progress=bool(cfg.trainer.get("enable_progress_bar", True)))
         metrics.update(evaluated)  # the protocol's values (every window) win
         atomic_write_json(out / runs.METRICS_FILE, metrics)
     log_results(loggers, cfg, metrics)

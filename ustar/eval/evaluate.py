@@ -158,13 +158,17 @@ def _group_rmse(err: np.ndarray, prefix: str) -> dict[str, float]:
 def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
                     history: int, settings: dict[str, Any],
                     calibration: OneStepCalibration | None = None,
-                    inputs: InputModes | None = None, seed: int = 0) -> SubsetResult:
+                    inputs: InputModes | None = None, seed: int = 0,
+                    progress: Callable[[str], None] | None = None) -> SubsetResult:
     """All metrics of one subset; see the module docstring. Keys start with ``<name>/``.
 
     `calibration` (fitted on val, `ustar.eval.calibration`) adds the calibrated one-step
     uncertainty keys (``..._cal``). `inputs`: what the one-step windows and the rollouts'
     warm starts and wind hold (None: clean states, true wind); `seed` the dataset's.
+    `progress` is called with each finished phase: ``one-step``, ``rollouts``,
+    ``multi-start`` (`evaluate_run`'s progress bar).
     """
+    done = progress or (lambda phase: None)
     net.eval()
     norm = net.norm.statistics()
     state_mean, state_std = norm.state_mean.double().numpy(), norm.state_std.double().numpy()
@@ -175,6 +179,7 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
                                                 settings["uncertainty"], p, calibration)
     split = _split_by_episode(pred, episodes, history)
     m.update(derivative_metrics(split["mean"], split["target"], net.dt, p))
+    done("one-step")
     rolls = rollout_episodes(net, episodes, history, inputs, seed)
     results, rolled = [], []
     segment_rows: list[dict[str, Any]] = []
@@ -195,7 +200,9 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
                       if k not in r.row and not k.startswith("rollout_episodes@")})
     if "std" in pred:
         coverage_rows(results, split, state_std, settings["uncertainty"])
+    done("rollouts")
     ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings)
+    done("multi-start")
     m.update(ms_m)
     for i, row in ms_rows.items():
         results[i].row.update({k: v for k, v in row.items()

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -413,18 +413,28 @@ def wants_sampling(net: Any, settings: Mapping[str, Any]) -> bool:
 
 def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
                           subsets: Mapping[str, Sequence[Episode]],
-                          settings: Mapping[str, Any]) -> RolloutUncertainty | None:
+                          settings: Mapping[str, Any],
+                          progress: Callable[[str], None] | None = None
+                          ) -> RolloutUncertainty | None:
     """`evaluate_run`'s hook: sampled rollout intervals of every subset, raw and calibrated.
 
     The calibration is the ``rollout`` part of RUN_DIR/calibration.json: loaded, or fitted
     on the val episodes of the run's own dataset and saved (kept beside the one-step part).
-    None when the model is not sampled (`wants_sampling`).
+    None when the model is not sampled (`wants_sampling`). `progress` is called with each
+    subset's name (val for the fit) once its rollouts are sampled.
     """
     if not wants_sampling(net, settings):
         return None
     history, dt = int(cfg.data.history), float(net.dt)
     state_std = net.norm.state_std.double().cpu().numpy()
-    moments_of = sampler(net, history, settings)
+    sample = sampler(net, history, settings)
+
+    def moments_of(name: str, episodes: Sequence[Episode], starts: Any) -> Moments:
+        m = sample(name, episodes, starts)
+        if progress is not None:
+            progress(name)
+        return m
+
     c = check_calibration(settings)
     fit = None
     if c["method"] != "none":

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
 from ustar.channels import STATE_NAMES
 from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset
 from ustar.data.inputs import evaluation_inputs, require_observed
@@ -77,13 +79,16 @@ def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
 
 def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
                  subsets: Sequence[str] | None = None, data_root: str | None = None,
-                 out_dir: str | Path | None = None, checkpoint: str = "last"
-                 ) -> dict[str, Any]:
+                 out_dir: str | Path | None = None, checkpoint: str = "last",
+                 progress: bool = False) -> dict[str, Any]:
     """Evaluate a run on `subsets` (default: settings['subsets']) and write its report.
 
     `data_root`: another dataset of the same schema (default: the run's own); `out_dir`:
     default `evaluation_dir` (``RUN_DIR/eval/``); `checkpoint`: ``last`` (the final
-    model) or ``best`` (`ustar.runs.load_run`).
+    model) or ``best`` (`ustar.runs.load_run`); `progress`: a progress bar on stderr over
+    the evaluation's phases (the calibration, each subset's one-step windows, rollouts and
+    multi-start rollouts, each subset's sampled rollouts and their val fit, the figures and
+    report).
     """
     run_dir = Path(run_dir)
     check_settings(settings)
@@ -119,7 +124,16 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     for s in settings["diagnostic_subsets"]:  # ood_noise: a control, or a robustness test
         metrics[f"inputs/role/{s}"] = "robustness" if ev.modes.states == "observed" else (
             "control")
+    phases = 2 + 3 * len(wanted) + (1 + len(wanted) if sampled else 0)
+    bar = tqdm(total=phases, desc=f"evaluating {cfg.name}", unit="phase", disable=not progress,
+               mininterval=0)  # phases are seconds apart: show every one
+
+    def done(phase: str) -> None:
+        bar.set_postfix_str(f"{phase} done", refresh=False)
+        bar.update(1)
+
     cal = ensure_one_step(run_dir, cfg, net, ckpt, settings)
+    done("calibration")
     one_step = None if cal is None else cal.one_step
     if cal is not None and one_step is not None:
         metrics["calibration/method"] = one_step.method
@@ -134,11 +148,16 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     for s in wanted:
         log.info("evaluating %s on %s", cfg.name, s)
         results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
-                                     calibration=one_step, inputs=ev.applied, seed=seed)
+                                     calibration=one_step, inputs=ev.applied, seed=seed,
+                                     progress=lambda phase, s=s: done(f"{s} {phase}"))
         metrics.update(results[s].metrics)
-    rollouts = evaluate_run_rollouts(run_dir, cfg, net, ckpt,
-                                     {s: dataset.episodes(s) for s in wanted},
-                                     settings) if sampled else None
+    rollouts = None
+    if sampled:
+        left = bar.n + 1 + len(wanted)  # the val fit (or its stored result) and each subset
+        rollouts = evaluate_run_rollouts(
+            run_dir, cfg, net, ckpt, {s: dataset.episodes(s) for s in wanted}, settings,
+            progress=lambda name: done(f"{name} sampled rollouts"))
+        bar.update(max(0, left - bar.n))  # a stored fit, or a subset without a start
     if rollouts is not None:
         metrics.update(rollouts.metrics)
     lam = net.physics_coefficient
@@ -173,4 +192,6 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     atomic_write_text(out / "report.md", report_markdown(
         run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths,
         digits=int(settings["report"]["digits"])))
+    done("figures and report")
+    bar.close()
     return metrics
