@@ -11,8 +11,12 @@ evaluation are not in it.
     python benchmarks/full_protocol.py --experiment E5sr                  # 2-3 minutes
     python benchmarks/full_protocol.py --experiment E5 --threads 2 --json # about 11 minutes
     python benchmarks/full_protocol.py --experiment E5s schedule.sequence=16   # overrides
+    python benchmarks/full_protocol.py --run RUN_DIR   # a real run's own epochs, per stage
 
 The dataset is the default one (``data.root``; generated first if missing, seconds).
+``--run`` trains nothing: it reads a finished or running training run's ``time/epoch_s``
+(its TensorBoard log) and sums them by the stage layout of its config.yaml, with each
+started stage projected to its configured epochs from the epochs done.
 """
 
 from __future__ import annotations
@@ -31,14 +35,59 @@ from ustar.cli.train import run
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 
 
+def measured(run_dir: Path) -> dict:
+    """Per-stage wall time of a training run from its logged ``time/epoch_s``; prints a table."""
+    import yaml
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from ustar.runs import CONFIG_FILE
+
+    cfg = yaml.safe_load((run_dir / CONFIG_FILE).read_text())  # numbers only, nothing built
+    stages = cfg["schedule"]["stages"]
+    epochs = [scaled_epochs(int(s["epochs"]), float(cfg["budget"]["epoch_scale"]))
+              for s in stages]
+    log = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
+    log.Reload()
+    if "time/epoch_s" not in log.Tags()["scalars"]:
+        raise SystemExit(f"{run_dir}: no time/epoch_s logged yet (TensorBoard log)")
+    epoch_at = {e.step: int(e.value) for e in log.Scalars("epoch")}
+    seconds = {epoch_at[e.step]: e.value for e in log.Scalars("time/epoch_s")}
+    print(f"{cfg['name']} ({run_dir}), its own epochs:")
+    print(f"{'stage':28s} {'horizon':>7s} {'epochs':>9s} {'mean s':>7s} {'done min':>8s} "
+          f"{'stage min':>9s}")
+    first, done, projected, rows = 0, 0.0, 0.0, []
+    for i, (stage, n) in enumerate(zip(stages, epochs)):
+        times = [seconds[e] for e in range(first, first + n) if e in seconds]
+        first += n
+        mean = sum(times) / len(times) if times else float("nan")
+        done += sum(times)
+        projected += n * mean if times else 0.0
+        rows.append({"stage": i + 1, "name": stage["name"], "epochs": n, "run": len(times),
+                     "mean_epoch_s": round(mean, 2) if times else None,
+                     "stage_s": round(sum(times), 1)})
+        print(f"{i + 1} {stage['name']:26s} {int(stage.get('horizon', 1)):7d} "
+              f"{len(times):4d}/{n:<4d} {mean:7.1f} {sum(times) / 60:8.1f} "
+              f"{(n * mean / 60 if times else float('nan')):9.1f}")
+    complete = all(r["run"] == r["epochs"] for r in rows)
+    print(f"{'training' if complete else 'so far'}: {done / 3600:.2f} h ({done:.0f} s)"
+          + ("" if complete else f"; the started stages projected: {projected:.0f} s"))
+    return {"run": str(run_dir), "stages": rows, "seconds": round(done), "complete": complete}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--run", type=Path, help="report a training run's own epochs instead")
     parser.add_argument("--experiment", default="E5sr")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads (default: train.py's, the physical cores)")
     parser.add_argument("--json", action="store_true", help="also print one JSON line")
     parser.add_argument("overrides", nargs="*", help="more train.py overrides (key=value)")
     args = parser.parse_args()
+    if args.run is not None:
+        result = measured(args.run)
+        if args.json:
+            print(json.dumps(result))
+        return
     out = Path(tempfile.mkdtemp(prefix="full_protocol_"))
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         full = compose("train", overrides=[f"experiment={args.experiment}", "budget=full",
