@@ -15,7 +15,7 @@ aggregate: null    # a folder holding evaluated runs (a multirun folder)
 ensemble: null     # a sweep folder of one variant's seed runs: rollout uncertainty of their deep ensemble
 subset: null       # a subset name or a list; null: evaluation.subsets
 checkpoint: last   # last: the final model; best: the best one-step epoch (into .../checkpoint=best/)
-progress: true     # a progress bar on stderr over the evaluation's phases (subsets x one-step, rollouts, multi-start, sampled)
+progress: true     # run=: a progress bar on stderr over the evaluation's phases (subsets x one-step, rollouts, multi-start, sampled)
 torch_threads: null  # CPU threads (null: OMP_NUM_THREADS, else 1 under hydra/launcher=joblib, else physical cores)
 allow_targets: []  # your own classes a checkpoint may name, e.g. [mypkg.MyEncoder] (docs/reliability.md)
 

@@ -192,8 +192,17 @@ def test_run_evaluation_writes_rollout_keys_calibration_and_figures(runs, settin
 
     run_dir = tmp_path / "e5"
     shutil.copytree(runs["e5_a"], run_dir)
-    m = evaluate_run(run_dir, settings, ["test", "ood_wind"], out_dir=tmp_path / "out")
-    assert "evaluating" not in capsys.readouterr().err  # progress=False: no bar
+    m = evaluate_run(run_dir, settings, ["test", "ood_wind"], out_dir=tmp_path / "out",
+                     progress=True)
+    # the progress bar: the calibration, each subset's one-step, rollouts and multi-start,
+    # the sampled rollouts' val fit and each subset's, the figures and report
+    bar = capsys.readouterr().err
+    assert "evaluating E5" in bar and "11/11" in bar and "12/11" not in bar
+    for phase in ("calibration", "test one-step", "test rollouts", "test multi-start",
+                  "ood_wind multi-start", "val sampled rollouts", "ood_wind sampled rollouts",
+                  "figures and report"):
+        assert f"{phase} done" in bar, phase
+    assert bar.index("ood_wind multi-start done") < bar.index("val sampled rollouts done")
     for s in ("test", "ood_wind"):
         for h in ("0.5s", "1s"):
             for g in UNCERTAINTY_GROUPS:
@@ -215,14 +224,10 @@ def test_run_evaluation_writes_rollout_keys_calibration_and_figures(runs, settin
                          progress=True)
     keys = [k for k in again if k.startswith("test/rollout_picp95")]
     assert keys and all(again[k] == m[k] for k in keys)
-    # the bar counts the calibration, test's one-step, rollouts and multi-start, the stored
-    # rollout fit and test's sampled rollouts, the figures and report: 7 phases, all done
+    # a stored rollout fit: one phase less to run, the same 2 + 3 + 2 to count
     bar = capsys.readouterr().err
-    assert "evaluating E5" in bar and "7/7" in bar
-    for phase in ("calibration", "test one-step", "test rollouts", "test multi-start",
-                  "test sampled rollouts", "figures and report"):
-        assert f"{phase} done" in bar, phase
-    assert bar.index("test multi-start done") < bar.index("test sampled rollouts done")
+    assert "7/7" in bar and "8/7" not in bar and "stored rollout fit" in bar
+    assert "val sampled rollouts done" not in bar
 
 
 def test_sampling_true_for_a_run_without_variance_head_is_refused(runs, settings) -> None:

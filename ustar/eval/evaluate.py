@@ -202,7 +202,8 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         coverage_rows(results, split, state_std, settings["uncertainty"])
     done("rollouts")
     ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings)
-    done("multi-start")
+    done("multi-start" if (settings.get("multi_start") or {}).get("enabled") else
+         "multi-start (off)")
     m.update(ms_m)
     for i, row in ms_rows.items():
         results[i].row.update({k: v for k, v in row.items()

@@ -132,66 +132,71 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         bar.set_postfix_str(f"{phase} done", refresh=False)
         bar.update(1)
 
-    cal = ensure_one_step(run_dir, cfg, net, ckpt, settings)
-    done("calibration")
-    one_step = None if cal is None else cal.one_step
-    if cal is not None and one_step is not None:
-        metrics["calibration/method"] = one_step.method
-        fit = cal.fitted_on
-        metrics["calibration/fitted_on"] = (f"{fit.subset} episodes {fit.episodes} of "
-                                            f"{fit.data_root}")
-        metrics["calibration/fitted_inputs"] = fit.inputs
-        level = float(settings["uncertainty"]["mpiw_coverage"])
-        metrics.update({f"calibration/factor/{n}": float(f) for n, f in
-                        zip(STATE_NAMES, one_step.factor(level))})
-    results: dict[str, SubsetResult] = {}
-    for s in wanted:
-        log.info("evaluating %s on %s", cfg.name, s)
-        results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
-                                     calibration=one_step, inputs=ev.applied, seed=seed,
-                                     progress=lambda phase, s=s: done(f"{s} {phase}"))
-        metrics.update(results[s].metrics)
-    rollouts = None
-    if sampled:
-        left = bar.n + 1 + len(wanted)  # the val fit (or its stored result) and each subset
-        rollouts = evaluate_run_rollouts(
-            run_dir, cfg, net, ckpt, {s: dataset.episodes(s) for s in wanted}, settings,
-            progress=lambda name: done(f"{name} sampled rollouts"))
-        bar.update(max(0, left - bar.n))  # a stored fit, or a subset without a start
-    if rollouts is not None:
-        metrics.update(rollouts.metrics)
-    lam = net.physics_coefficient
-    if lam is not None:
-        metrics["gate/lambda"] = float(lam.detach())
-        metrics["gate/lambda_init"] = float(module.hparams["net"].get("lambda_init", 1.0))
-    metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"],
-                        ev.applied, seed))
-    metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-               for k, v in metrics.items()}
-    atomic_write_json(out / "metrics.json", metrics)
-    atomic_write_text(out / "per_episode.csv",
-                      _csv([e.row for r in results.values() for e in r.episodes]))
-    atomic_write_text(out / "horizons.csv", _csv([h for r in results.values() for h in r.horizons]))
-    atomic_write_text(out / "segments.csv",
-                      _csv([row for r in results.values() for row in r.segment_rows]))
-    if any(r.coverage is not None for r in results.values()):
-        rows = [{"subset": s, "nominal": float(n), "observed": float(o)}
-                for s, r in results.items() if r.coverage is not None
-                for n, o in zip(*r.coverage)]
-        atomic_write_text(out / "calibration.csv", _csv(rows))
-        rows = [{"subset": s, "group": g, "intervals": kind, "nominal": float(n),
-                 "observed": float(o)}
-                for s, r in results.items() if r.coverage is not None and r.reliability
-                for kind, groups in r.reliability.items() for g, obs in groups.items()
-                for n, o in zip(r.coverage[0], obs)]
-        atomic_write_text(out / "reliability_groups.csv", _csv(rows))
-    paths: list[Path] = []
-    if settings["figures"]["enabled"]:
-        paths = write_figures(results, net, settings, out / "figures", rollouts)
-        log_figures_to_tensorboard(run_dir, paths)
-    atomic_write_text(out / "report.md", report_markdown(
-        run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths,
-        digits=int(settings["report"]["digits"])))
-    done("figures and report")
-    bar.close()
-    return metrics
+    try:  # the bar is closed however the evaluation ends
+        cal = ensure_one_step(run_dir, cfg, net, ckpt, settings)
+        done("calibration")
+        one_step = None if cal is None else cal.one_step
+        if cal is not None and one_step is not None:
+            metrics["calibration/method"] = one_step.method
+            fit = cal.fitted_on
+            metrics["calibration/fitted_on"] = (f"{fit.subset} episodes {fit.episodes} of "
+                                                f"{fit.data_root}")
+            metrics["calibration/fitted_inputs"] = fit.inputs
+            level = float(settings["uncertainty"]["mpiw_coverage"])
+            metrics.update({f"calibration/factor/{n}": float(f) for n, f in
+                            zip(STATE_NAMES, one_step.factor(level))})
+        results: dict[str, SubsetResult] = {}
+        for s in wanted:
+            log.info("evaluating %s on %s", cfg.name, s)
+            results[s] = evaluate_subset(net, s, dataset.episodes(s), history, settings,
+                                         calibration=one_step, inputs=ev.applied, seed=seed,
+                                         progress=lambda phase, s=s: done(f"{s} {phase}"))
+            metrics.update(results[s].metrics)
+        rollouts = None
+        if sampled:
+            left = bar.n + 1 + len(wanted)  # the val fit (or its stored result) and each subset
+            rollouts = evaluate_run_rollouts(
+                run_dir, cfg, net, ckpt, {s: dataset.episodes(s) for s in wanted}, settings,
+                progress=lambda name: done(f"{name} sampled rollouts"))
+            if bar.n < left:  # a stored fit (or a subset without a start): no sampling
+                bar.set_postfix_str("stored rollout fit", refresh=False)
+                bar.update(left - bar.n)
+        if rollouts is not None:
+            metrics.update(rollouts.metrics)
+        lam = net.physics_coefficient
+        if lam is not None:
+            metrics["gate/lambda"] = float(lam.detach())
+            metrics["gate/lambda_init"] = float(module.hparams["net"].get("lambda_init", 1.0))
+        metrics.update(cost(net, dataset.episodes(wanted[0]), history, settings["cost"],
+                            ev.applied, seed))
+        metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                   for k, v in metrics.items()}
+        atomic_write_json(out / "metrics.json", metrics)
+        atomic_write_text(out / "per_episode.csv",
+                          _csv([e.row for r in results.values() for e in r.episodes]))
+        atomic_write_text(out / "horizons.csv",
+                          _csv([h for r in results.values() for h in r.horizons]))
+        atomic_write_text(out / "segments.csv",
+                          _csv([row for r in results.values() for row in r.segment_rows]))
+        if any(r.coverage is not None for r in results.values()):
+            rows = [{"subset": s, "nominal": float(n), "observed": float(o)}
+                    for s, r in results.items() if r.coverage is not None
+                    for n, o in zip(*r.coverage)]
+            atomic_write_text(out / "calibration.csv", _csv(rows))
+            rows = [{"subset": s, "group": g, "intervals": kind, "nominal": float(n),
+                     "observed": float(o)}
+                    for s, r in results.items() if r.coverage is not None and r.reliability
+                    for kind, groups in r.reliability.items() for g, obs in groups.items()
+                    for n, o in zip(r.coverage[0], obs)]
+            atomic_write_text(out / "reliability_groups.csv", _csv(rows))
+        paths: list[Path] = []
+        if settings["figures"]["enabled"]:
+            paths = write_figures(results, net, settings, out / "figures", rollouts)
+            log_figures_to_tensorboard(run_dir, paths)
+        atomic_write_text(out / "report.md", report_markdown(
+            run_dir, cfg, metrics, wanted, settings["diagnostic_subsets"], paths,
+            digits=int(settings["report"]["digits"])))
+        done("figures and report")
+        return metrics
+    finally:
+        bar.close()
