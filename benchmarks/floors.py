@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
 from pathlib import Path
 from unittest import mock
@@ -36,9 +35,9 @@ import torch
 from torch import Tensor, nn
 
 # benchmarks/ is the script's folder, so on the path: the estimate of benchmarks/train.py
-from train import full_estimate
+from train import full_estimate, tiny_dataset, training_batches
 from ustar.data.datamodule import FlightDataModule
-from ustar.data.generate import compose_dataset_config, generate_dataset
+from ustar.data.generate import compose_dataset_config
 from ustar.types import INPUT_DIM
 
 
@@ -77,18 +76,23 @@ def gru_floor(batch: int, samples: int, features: int, hidden: int, repeats: int
     grad = torch.randn(batch, samples, hidden)
     h = torch.randn(batch, hidden)
     w = torch.randn(hidden, 3 * hidden)
+    w_in = torch.randn(features, 3 * hidden)
     gates = torch.randn(batch, 3 * hidden)
-    stacked_gates = torch.randn(3 * hidden, batch * samples)
+    stacked_x = torch.randn(batch * samples, features)
+    stacked_gates = torch.randn(batch * samples, 3 * hidden)
     stacked_h = torch.randn(batch * samples, hidden)
 
     def gru_pass() -> None:
         (gru(x)[0] * grad).sum().backward()
 
     def products() -> None:
+        stacked_x @ w_in  # the input side of every sample, one product
         for _ in range(samples):
             h @ w  # forward: hidden state times the hidden weights
             gates @ w.t()  # backward: the gate gradients back to the hidden state
-        stacked_gates @ stacked_h  # the hidden weights' gradient, one product for the pass
+        stacked_gates.t() @ stacked_h  # the hidden weights' gradient, one product
+        stacked_gates.t() @ stacked_x  # the input weights' gradient
+        stacked_gates @ w_in.t()  # the gradient of the inputs
 
     out = []
     for fn in (gru_pass, products):
@@ -109,15 +113,10 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="also print one JSON line")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    root = args.root
-    if root is None:
-        root = str(Path(tempfile.mkdtemp()) / "floors")
-        generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
-                                                 "subsets.val.count=1"]), root, workers=None,
-                         progress=False)
-    dm = FlightDataModule(root, horizon=8 + 32, batch_size=256)  # any E5 family schedule
+    dm = FlightDataModule(args.root or tiny_dataset("floors"), horizon=8 + 32,
+                          batch_size=256)  # long enough for any E5 family schedule
     dm.setup()
-    batches = list(dm.train_dataloader())[: args.steps + 1]
+    batches = training_batches(dm, args.steps + 1)
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
     from hydra import compose, initialize_config_dir
 

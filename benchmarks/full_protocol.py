@@ -38,7 +38,6 @@ CONF = str(Path(__file__).resolve().parents[1] / "conf")
 def measured(run_dir: Path) -> dict:
     """Per-stage wall time of a training run from its logged ``time/epoch_s``; prints a table."""
     import yaml
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from ustar.runs import CONFIG_FILE
 
@@ -46,12 +45,7 @@ def measured(run_dir: Path) -> dict:
     stages = cfg["schedule"]["stages"]
     epochs = [scaled_epochs(int(s["epochs"]), float(cfg["budget"]["epoch_scale"]))
               for s in stages]
-    log = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
-    log.Reload()
-    if "time/epoch_s" not in log.Tags()["scalars"]:
-        raise SystemExit(f"{run_dir}: no time/epoch_s logged yet (TensorBoard log)")
-    epoch_at = {e.step: int(e.value) for e in log.Scalars("epoch")}
-    seconds = {epoch_at[e.step]: e.value for e in log.Scalars("time/epoch_s")}
+    seconds = logged_epoch_seconds(run_dir)
     print(f"{cfg['name']} ({run_dir}), its own epochs:")
     print(f"{'stage':28s} {'horizon':>7s} {'epochs':>9s} {'mean s':>7s} {'done min':>8s} "
           f"{'stage min':>9s}")
@@ -70,8 +64,30 @@ def measured(run_dir: Path) -> dict:
               f"{(n * mean / 60 if times else float('nan')):9.1f}")
     complete = all(r["run"] == r["epochs"] for r in rows)
     print(f"{'training' if complete else 'so far'}: {done / 3600:.2f} h ({done:.0f} s)"
-          + ("" if complete else f"; the started stages projected: {projected:.0f} s"))
-    return {"run": str(run_dir), "stages": rows, "seconds": round(done), "complete": complete}
+          + ("" if complete else f"; the started stages, each projected to its epochs: "
+             f"{projected:.0f} s (stages not started are not in it)"))
+    return {"run": str(run_dir), "stages": rows, "seconds": round(done), "complete": complete,
+            "started_stages_projected_s": round(projected)}
+
+
+def logged_epoch_seconds(run_dir: Path) -> dict[int, float]:
+    """Each epoch's logged ``time/epoch_s``: from the run's CSV log, else its TensorBoard one."""
+    from ustar.runs import TENSORBOARD_DIR
+
+    table = run_dir / "csv" / "metrics.csv"  # logger=csv
+    if table.is_file():
+        with table.open() as f:
+            return {int(row["epoch"]): float(row["time/epoch_s"]) for row in csv.DictReader(f)
+                    if row.get("time/epoch_s")}
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    log = EventAccumulator(str(run_dir / TENSORBOARD_DIR), size_guidance={"scalars": 0})
+    log.Reload()
+    if "time/epoch_s" not in log.Tags()["scalars"]:
+        raise SystemExit(f"{run_dir}: no time/epoch_s logged yet (neither csv/metrics.csv "
+                         f"nor {TENSORBOARD_DIR}/ holds one)")
+    epoch_at = {e.step: int(e.value) for e in log.Scalars("epoch")}
+    return {epoch_at[e.step]: e.value for e in log.Scalars("time/epoch_s")}
 
 
 def main() -> None:
@@ -100,11 +116,7 @@ def main() -> None:
             f"paths.output_dir={out}", f"torch_threads={args.threads or 'null'}",
             *probe, *args.overrides])
     run(cfg)
-    seconds: dict[int, float] = {}
-    with (out / "csv" / "metrics.csv").open() as f:
-        for row in csv.DictReader(f):
-            if row.get("time/epoch_s"):
-                seconds[int(row["epoch"])] = float(row["time/epoch_s"])
+    seconds = logged_epoch_seconds(out)
     total = 0.0
     print(f"{args.experiment}, budget=full, one epoch of each stage ({out}):")
     print(f"{'stage':28s} {'horizon':>7s} {'epoch s':>8s} {'epochs':>6s} {'stage min':>9s}")

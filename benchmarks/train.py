@@ -61,6 +61,25 @@ def compose_experiment(experiment: str, *overrides: str):
                                            "paths.output_dir=/tmp", *overrides])
 
 
+def tiny_dataset(name: str) -> str:
+    """A tiny generated dataset (4 training episodes of 10 s; seconds to make): its folder."""
+    from ustar.data.generate import compose_dataset_config, generate_dataset
+
+    root = str(Path(tempfile.mkdtemp()) / name)
+    generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
+                                             "subsets.val.count=1"]), root, workers=None,
+                     progress=False)
+    return root
+
+
+def training_batches(dm: FlightDataModule, n: int) -> list:
+    """The first `n` training batches of `dm`, its epochs repeated when it has fewer."""
+    batches: list = []
+    while len(batches) < n:  # cycle small datasets
+        batches.extend(dm.train_dataloader())
+    return batches[:n]
+
+
 def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
     """A fresh `experiment` module normalised on `dm`, with training horizon `horizon`.
 
@@ -232,23 +251,13 @@ def main() -> None:
     args = parser.parse_args()
     horizons = [int(h) for h in args.horizons.split(",") if h]
     torch.set_num_threads(torch.get_num_threads())
-    root = args.root
-    if root is None:
-        from ustar.data.generate import compose_dataset_config, generate_dataset
-
-        root = str(Path(tempfile.mkdtemp()) / "bench")
-        generate_dataset(compose_dataset_config(["episode_s=10", "subsets.train.count=4",
-                                                 "subsets.val.count=1"]), root, workers=None,
-                         progress=False)
+    root = args.root or tiny_dataset("bench")
     dm = FlightDataModule(root, horizon=max([8 + args.rollout_starts - 1, *horizons,
                                              args.sequence]),
                           batch_size=args.batch_size)
     dm.setup()
-    batches: list = []
-    need = max(args.steps + 2, args.horizon_steps + 2, args.long_steps + 1)
-    while len(batches) < need:  # cycle small datasets
-        batches.extend(dm.train_dataloader())
-    batches = batches[:need]
+    batches = training_batches(dm, max(args.steps + 2, args.horizon_steps + 2,
+                                       args.long_steps + 1))
     from ustar.data.generate import compose_dataset_config
 
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
