@@ -26,16 +26,17 @@ so that it can run beside a training job; its ratios, not its absolute times, ca
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
-from pathlib import Path
 from unittest import mock
 
 import torch
 from torch import Tensor, nn
 
 # benchmarks/ is the script's folder, so on the path: the estimate of benchmarks/train.py
-from train import full_estimate, tiny_dataset, training_batches
+from train import compose_experiment, full_estimate, tiny_dataset, training_batches
+from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.data.datamodule import FlightDataModule
 from ustar.data.generate import compose_dataset_config
 from ustar.types import INPUT_DIM
@@ -113,31 +114,35 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="also print one JSON line")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    dm = FlightDataModule(args.root or tiny_dataset("floors"), horizon=8 + 32,
-                          batch_size=256)  # long enough for any E5 family schedule
+    cfg = compose_experiment(args.experiment)
+    schedule = StageSchedule([dict(x) for x in cfg.schedule.stages],
+                             sequence=int(cfg.schedule.sequence),
+                             rollout_starts=int(cfg.schedule.rollout_starts))
+    batch = int(cfg.data.batch_size)
+    dm = FlightDataModule(args.root or tiny_dataset("floors"), horizon=schedule.max_targets,
+                          batch_size=batch)
     dm.setup()
     batches = training_batches(dm, args.steps + 1)
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"),
-                               version_base="1.3"):
-        schedule = compose("train", overrides=[f"experiment={args.experiment}"]).schedule
-    options = {"sequence": int(schedule.sequence), "rollout_starts": int(schedule.rollout_starts)}
-    print(f"{args.experiment}, full protocol estimated from measured steps, "
-          f"{torch.get_num_threads()} thread(s):")
-    as_is = full_estimate(args.experiment, dm, batches, args.steps, 256, full, **options)
-    print(f"{args.experiment} with the prior's RK4 step replaced by a one-multiply stand-in:")
-    with mock.patch("ustar.models.predictor.rk4_step", free_prior):
-        without = full_estimate(args.experiment, dm, batches, args.steps, 256, full, **options)
-    print(f"{args.experiment} with the encoder's GRU replaced by one input product:")
-    with mock.patch.object(nn, "GRU", FreeGRU):
-        no_gru = full_estimate(args.experiment, dm, batches, args.steps, 256, full, **options)
-    print(f"{args.experiment} with both stand-ins:")
-    with mock.patch.object(nn, "GRU", FreeGRU), mock.patch("ustar.models.predictor.rk4_step",
-                                                           free_prior):
-        neither = full_estimate(args.experiment, dm, batches, args.steps, 256, full, **options)
-    gru_ms, floor_ms = gru_floor(256, int(dm.history), INPUT_DIM, 128, 10)
+    options = {"sequence": schedule.sequence, "rollout_starts": schedule.rollout_starts}
+    gru_free = mock.patch.object(nn, "GRU", FreeGRU)
+    prior_free = mock.patch("ustar.models.predictor.rk4_step", free_prior)
+    estimates = {}
+    for what, patches in (("as it is", ()),
+                          ("with the prior's RK4 step replaced by a one-multiply stand-in",
+                           (prior_free,)),
+                          ("with the encoder's GRU replaced by one input product", (gru_free,)),
+                          ("with both stand-ins", (gru_free, prior_free))):
+        print(f"{args.experiment} {what}, full protocol estimated from measured steps, "
+              f"{torch.get_num_threads()} thread(s):")
+        with contextlib.ExitStack() as stack:
+            for patch in patches:
+                stack.enter_context(patch)
+            estimates[what] = full_estimate(args.experiment, dm, batches, args.steps, batch,
+                                            full, **options)
+    as_is, without, no_gru, neither = estimates.values()
+    gru_ms, floor_ms = gru_floor(batch, int(dm.history), INPUT_DIM,
+                                 int(cfg.model.net.encoder.hidden), 10)
     # a GRU at its floor: the GRU-free time plus the floor's share of what the GRU costs
     at_floor = no_gru + (as_is - no_gru) * floor_ms / gru_ms
     result = {"experiment": args.experiment, "threads": torch.get_num_threads(),
@@ -149,7 +154,8 @@ def main() -> None:
     print(f"share of the protocol left with a free prior: {result['free_prior_share']:.3f}; "
           f"with a free GRU: {result['free_gru_share']:.3f}; with both: "
           f"{result['free_prior_and_gru_share']:.3f}")
-    print(f"window GRU pass (batch 256, {dm.history} samples, hidden 128) forward + backward: "
+    print(f"window GRU pass (batch {batch}, {dm.history} samples, hidden "
+          f"{cfg.model.net.encoder.hidden}) forward + backward: "
           f"{gru_ms:.1f} ms; its matrix products alone: {floor_ms:.1f} ms "
           f"({floor_ms / gru_ms:.2f} of it); share left with every GRU at that floor: "
           f"{result['gru_at_floor_share']:.3f}")

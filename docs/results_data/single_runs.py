@@ -20,6 +20,9 @@ import json
 import math
 from pathlib import Path
 
+# docs/results_data/ is the script's folder, so on the path
+from against_e1 import fmt
+
 from ustar.eval.stats import episode_statistic, paired_bootstrap
 
 METRICS = (("one_step_rmse", "one-step RMSE [norm.]"),
@@ -32,11 +35,6 @@ METRICS = (("one_step_rmse", "one-step RMSE [norm.]"),
            ("ms_rollout_pos_rmse_m", "multi-start pos. RMSE, per-axis RMS [m]"),
            ("picp95", "one-step PICP95 (raw)"),
            ("picp95_cal", "one-step PICP95 (calibrated)"))
-
-
-def fmt(x: float | None) -> str:
-    """Four significant digits, or a dash."""
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
 
 
 def episodes(folder: Path, subset: str) -> dict[str, dict[str, float]]:
