@@ -22,6 +22,7 @@ seed: 42               # seeds data order, initialisation and workers (SPEC §4:
 train: true            # E1 (physics only) sets false: evaluated as is
 eval: true             # run the full evaluation (eval.py) at the end
 compile: false         # torch.compile the physics prior's derivative in training (pays for budget=full; docs/training.md)
+lean_step: auto        # true: no device-to-host read in a training step (the non-finite check and the progress bar read every trainer.log_every_n_steps); auto: on a GPU (docs/training.md)
 torch_threads: null    # CPU threads per job (null: OMP_NUM_THREADS, else 1 under hydra/launcher=joblib, else physical cores)
 ckpt_path: null        # resume: a checkpoint file, or a run folder (its checkpoints/last.ckpt)
 allow_targets: []      # your own classes the config may build, e.g. [mypkg.MyEncoder] (docs/api.md)

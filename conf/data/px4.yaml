@@ -22,6 +22,7 @@ dt: 0.02           # [s] the model's time step: 1 / conf/px4.yaml rate_hz; every
 history: 50        # H = 1.0 s of history (SPEC §2)
 batch_size: 256
 num_workers: 0     # 0 is safest on 2 cores and under joblib sweeps (Hydra #964)
+on_device: auto    # keep the windows on the training device, batches gathered there (auto: on a GPU, without workers)
 train_stride: ${budget.train_stride}
 eval_stride: ${budget.eval_stride}
 verify: true       # compare every file's SHA-256 with the manifest on load

@@ -25,9 +25,10 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
 
 from ustar import runs
+from ustar.callbacks.progress import LeanProgressBar
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.cli.app import command, hydra_output_dir, quote_path_arguments, user_errors
-from ustar.data.datamodule import FlightDataModule
+from ustar.data.datamodule import FlightDataModule, on_device_problem
 from ustar.data.episodes import (
     atomic_write_json,
     atomic_write_text,
@@ -334,6 +335,9 @@ def validate(cfg: DictConfig) -> Plan:
                           f"physics prior, and {cfg.name} has no residual (it needs "
                           "model.net.physics and model.net.encoder: E3, E4, E5, E7, E9): use "
                           "such an experiment, or drop model.prior_penalty")
+    if cfg.get("lean_step", "auto") not in (True, False, "auto"):
+        raise ConfigError(f"lean_step={cfg.lean_step}: use true, false or auto (auto: true "
+                          "on a GPU)")
     compile_physics = cfg.get("compile", False)
     if not isinstance(compile_physics, bool):
         raise ConfigError(f"compile={compile_physics}: not true or false")
@@ -356,6 +360,9 @@ def validate(cfg: DictConfig) -> Plan:
                           f"trainer.devices={devices}: DDP gives each rank an equal share of "
                           f"every batch; use data.batch_size="
                           f"{int(cfg.data.batch_size) // devices * devices or devices}")
+    problem = on_device_problem(cfg.data.get("on_device", "auto"), int(cfg.data.num_workers))
+    if problem:
+        raise ConfigError(problem)
     if str(cfg.trainer.get("accelerator")) in ("gpu", "cuda") and not torch.cuda.is_available():
         raise ConfigError(f"trainer.accelerator={cfg.trainer.accelerator} (trainer=gpu) needs a "
                           "CUDA GPU, and torch sees none on this machine "
@@ -472,6 +479,21 @@ def thread_count(requested: Any) -> int:
     return 1 if "joblib" in launcher.lower() else physical_cores()
 
 
+def is_lean(cfg: DictConfig) -> bool:
+    """Whether the training step reads nothing back from the device (``lean_step``).
+
+    Auto: on a GPU (``trainer.accelerator`` gpu or cuda, or auto with CUDA available), where
+    each read stalls the launch queue; on the CPU a read costs nothing and the per-step
+    check names the batch that went non-finite.
+    """
+    value = cfg.get("lean_step", "auto")
+    if value != "auto":
+        return bool(value)
+    accelerator = str(cfg.trainer.get("accelerator", "auto"))
+    return accelerator in ("gpu", "cuda") or (accelerator == "auto"
+                                               and torch.cuda.is_available())
+
+
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train (unless ``train=false``), test, and write ``metrics.json`` in the run folder."""
     plan = validate(cfg)
@@ -501,6 +523,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if schedule is not None:
         callbacks.insert(0, schedule)
     trainer_spec = to_plain(cfg.trainer)
+    if is_lean(cfg):  # reads every log interval, not every step (docs/training.md)
+        every = int(trainer_spec.get("log_every_n_steps", 50))
+        module.read_every = every
+        if trainer_spec.get("enable_progress_bar", True):
+            callbacks.append(LeanProgressBar(refresh_rate=every))
     trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
     loggers = make_loggers(cfg)
     trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=loggers or False)

@@ -18,7 +18,8 @@ from typing import Any
 
 import lightning as L
 import torch
-from torch.utils.data import BatchSampler, DataLoader, RandomSampler, Sampler
+from torch import Tensor
+from torch.utils.data import BatchSampler, DataLoader, RandomSampler, Sampler, SequentialSampler
 
 from ustar.data.episodes import (
     MANIFEST,
@@ -36,8 +37,8 @@ EVAL_SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay", "ood_noise")
 SHUFFLE_KEY = "train_shuffle_state"  # in the checkpoint's datamodule state
 
 
-class ShardedBatchSampler(Sampler[list[int]]):
-    """Each rank's share of the single-process batches (DDP, ``trainer=ddp``).
+class ShardedBatchSampler(Sampler[list[int] | Tensor]):
+    """Batches for DDP ranks (``trainer=ddp``) and for the training device (``data.on_device``).
 
     Every rank draws the same shuffled global batches as one process would (the same
     `RandomSampler` on the same seeded stream) and keeps its contiguous slice of each. The
@@ -46,16 +47,27 @@ class ShardedBatchSampler(Sampler[list[int]]):
     last, partial batch each rank keeps an equal slice too: its ``len % world`` last windows
     (at most ``world - 1`` per epoch) are left out, and a last batch shorter than ``world``
     is left out whole.
+
+    With `device`, each epoch's order (the same draws from `generator`) is copied to `device`
+    once and the batches are slices of it: no per-batch host-to-device copy. Without
+    `generator` the order is sequential (evaluation loaders).
     """
 
-    def __init__(self, n: int, batch_size: int, generator: torch.Generator, rank: int,
-                 world: int) -> None:
-        self.batches = BatchSampler(RandomSampler(range(n), generator=generator),
-                                    batch_size, drop_last=False)
+    def __init__(self, n: int, batch_size: int, generator: torch.Generator | None = None,
+                 rank: int = 0, world: int = 1, device: torch.device | None = None) -> None:
+        self.order: Sampler[int] = (SequentialSampler(range(n)) if generator is None
+                                    else RandomSampler(range(n), generator=generator))
+        self.batches = BatchSampler(self.order, batch_size, drop_last=False)
         self.n, self.batch_size, self.rank, self.world = n, batch_size, rank, world
+        self.device = device
 
-    def __iter__(self) -> Iterator[list[int]]:
-        for batch in self.batches:
+    def __iter__(self) -> Iterator[list[int] | Tensor]:
+        if self.device is None:
+            batches: Iterator[list[int] | Tensor] = iter(self.batches)
+        else:  # the sampler is exhausted, as BatchSampler exhausts it: the same draws
+            order = torch.tensor(list(self.order), dtype=torch.int64).to(self.device)
+            batches = (order[i:i + self.batch_size] for i in range(0, self.n, self.batch_size))
+        for batch in batches:
             size = len(batch) // self.world
             if size:
                 yield batch[self.rank * size:(self.rank + 1) * size]
@@ -63,6 +75,17 @@ class ShardedBatchSampler(Sampler[list[int]]):
     def __len__(self) -> int:
         full, rest = divmod(self.n, self.batch_size)
         return full + (rest >= self.world)
+
+
+def on_device_problem(on_device: Any, num_workers: int) -> str | None:
+    """Why ``data.on_device`` / ``data.num_workers`` cannot be used together, or None."""
+    if on_device not in (True, False, "auto"):
+        return f"data.on_device={on_device}: use true, false or auto"
+    if on_device is True and num_workers > 0:
+        return (f"data.on_device=true gathers batches on the training device, which "
+                f"DataLoader workers cannot reach, but data.num_workers={num_workers}: use "
+                "data.num_workers=0, or data.on_device=auto")
+    return None
 
 
 class FlightDataModule(L.LightningDataModule):
@@ -88,6 +111,9 @@ class FlightDataModule(L.LightningDataModule):
             true|estimated|withheld, wind_estimate; `ustar.data.inputs`); None: clean
             states and the true wind. The targets are always the clean states; the
             normalisation is fitted on the clean training episodes in every mode.
+        on_device: keep every loader's windows on the training device and gather batches
+            there (`WindowDataset.to`, `ShardedBatchSampler`): true, false, or "auto" (on
+            when the Trainer's device is not the CPU and there are no loader workers).
     """
 
     def __init__(self, root: str, generator: dict[str, Any] | None = None, history: int = 50,
@@ -95,8 +121,13 @@ class FlightDataModule(L.LightningDataModule):
                  train_stride: int = 1, eval_stride: int = 1, seed: int = 0,
                  train_subset: str = "train", val_subset: str = "val",
                  test_subset: str = "test", generate_workers: int | None = None,
-                 verify: bool = True, inputs: dict[str, Any] | None = None) -> None:
+                 verify: bool = True, inputs: dict[str, Any] | None = None,
+                 on_device: bool | str = "auto") -> None:
         super().__init__()
+        problem = on_device_problem(on_device, num_workers)
+        if problem:
+            raise ValueError(problem)
+        self.on_device = on_device
         if history < 1 or horizon < 1:
             raise ValueError(f"data.history={history} and data.horizon={horizon} must be >= 1")
         self.inputs: InputModes = input_modes(inputs)  # refused before any data work
@@ -167,23 +198,41 @@ class FlightDataModule(L.LightningDataModule):
         return WindowDataset(self.episodes(name), self.history, horizon, stride,
                              self.inputs, int(self.dataset.manifest.get("seed") or 0))
 
-    def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None,
-                batches: Sampler[list[int]] | None = None) -> DataLoader:
+    def data_device(self) -> torch.device:
+        """Where batches are gathered: the Trainer's device with `on_device`, else the CPU."""
+        trainer = getattr(self, "trainer", None)
+        if trainer is None or self.on_device is False:
+            return torch.device("cpu")
+        device = trainer.strategy.root_device
+        if self.on_device == "auto" and self.num_workers > 0:
+            return torch.device("cpu")
+        return device
+
+    def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None
+                ) -> DataLoader:
         """Batches of `data`, shuffled by the `shuffle` stream when one is given.
 
         Each epoch's iterator draws the workers' base seed and the permutation from that
         stream. The shuffled loader therefore never keeps persistent workers: they would
-        draw the seed once per run, and a resumed run would draw it once more.
+        draw the seed once per run, and a resumed run would draw it once more. Under DDP the
+        training loader serves this rank's share of each batch; with `data_device` off the
+        CPU, the windows stay on that device and batches are gathered there.
         """
-        if batches is not None:  # `batches` draws from `shuffle` itself
-            return DataLoader(data, batch_sampler=batches, generator=shuffle,
+        trainer = getattr(self, "trainer", None)
+        world = 1 if trainer is None or shuffle is None else int(trainer.world_size)
+        device = self.data_device()
+        if device.type == "cpu" and world == 1:
+            return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
+                              generator=shuffle,
                               collate_fn=identity_collate,  # type: ignore[arg-type]
-                              num_workers=self.num_workers)
-        return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
-                          generator=shuffle,
+                              num_workers=self.num_workers,
+                              persistent_workers=self.num_workers > 0 and shuffle is None)
+        rank = 0 if world == 1 else int(trainer.global_rank)  # type: ignore[union-attr]
+        batches = ShardedBatchSampler(len(data), self.batch_size, shuffle, rank, world,
+                                      None if device.type == "cpu" else device)
+        return DataLoader(data.to(device), batch_sampler=batches, generator=shuffle,
                           collate_fn=identity_collate,  # type: ignore[arg-type]
-                          num_workers=self.num_workers,
-                          persistent_workers=self.num_workers > 0 and shuffle is None)
+                          num_workers=self.num_workers)
 
     def train_dataloader(self) -> DataLoader:
         """Shuffled training windows with `horizon` targets (under DDP: this rank's share)."""
@@ -191,14 +240,8 @@ class FlightDataModule(L.LightningDataModule):
         if self._resume_shuffle is not None:  # continue where the checkpointed run stopped
             self._shuffle.set_state(self._resume_shuffle)
             self._resume_shuffle = None
-        data = self.windows("train", self.horizon, self.train_stride)
-        trainer = getattr(self, "trainer", None)
-        world = 1 if trainer is None else int(trainer.world_size)
-        if world == 1:
-            return self._loader(data, self._shuffle)
-        sampler = ShardedBatchSampler(len(data), self.batch_size, self._shuffle,
-                                      int(trainer.global_rank), world)
-        return self._loader(data, self._shuffle, sampler)
+        return self._loader(self.windows("train", self.horizon, self.train_stride),
+                            self._shuffle)
 
     def val_dataloader(self) -> DataLoader:
         """One-step validation windows."""

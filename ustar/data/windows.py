@@ -79,6 +79,16 @@ class WindowDataset(Dataset):
         self.window_episode = torch.tensor(self.episode_ids, dtype=torch.int64)[self.episode_of]
         self._steps = torch.arange(history + horizon)
 
+    def to(self, device: torch.device | str) -> WindowDataset:
+        """Keep the arrays on `device` (in place; returns self): batches are gathered there.
+
+        The whole subset is a few MB (`stack_episodes`), so on a GPU it is copied once and
+        every batch is a gather on the device, with no per-batch host-to-device copy.
+        """
+        for name in ("base", "starts", "window_episode", "_steps"):
+            setattr(self, name, getattr(self, name).to(device))
+        return self
+
     def __len__(self) -> int:
         return len(self.starts)
 
@@ -86,9 +96,12 @@ class WindowDataset(Dataset):
         rows = self.base[int(self.starts[index]): int(self.starts[index]) + len(self._steps)]
         return self._split(rows.unsqueeze(0), self.window_episode[index: index + 1])
 
-    def __getitems__(self, indices: list[int]) -> Window:
-        """Batched fetch (used by DataLoader): one gather for the whole batch."""
-        index = torch.as_tensor(indices)
+    def __getitems__(self, indices: list[int] | Tensor) -> Window:
+        """Batched fetch (used by DataLoader): one gather for the whole batch.
+
+        `indices` is a list, or a tensor on the arrays' device (`ShardedBatchSampler`).
+        """
+        index = torch.as_tensor(indices, device=self.base.device)
         rows = self.base[self.starts[index][:, None] + self._steps]
         return self._split(rows, self.window_episode[index])
 

@@ -55,6 +55,13 @@ class DynamicsModule(L.LightningModule):
         self.horizon = int(horizon)
         self.sequence = 1  # one-step targets per window (StageSchedule: schedule.sequence)
         self.stage_index = 0
+        # device-to-host reads every n training steps: 1 checks each loss (naming the batch
+        # of a non-finite one) and shows it in the progress bar; train.py's lean_step sets
+        # trainer.log_every_n_steps, which keeps the step itself free of reads
+        # (`read_nonfinite`, `ustar.callbacks.progress.LeanProgressBar`)
+        self.read_every = 1
+        self._nonfinite: Tensor | None = None  # unread steps whose loss was not finite
+        self._unread_from = 0  # the first of those steps
         probabilistic = self.net.probabilistic
         self.val_metrics = regression_metrics("val/one_step_", probabilistic)
         self.test_metrics = regression_metrics("test/one_step_", probabilistic)
@@ -73,12 +80,22 @@ class DynamicsModule(L.LightningModule):
     def training_step(self, batch: Window, batch_idx: int) -> Tensor:
         """The active loss terms on `batch` (`loss_terms`), logged; their total is returned."""
         terms = self.loss_terms(batch)
-        # stop before a NaN or inf reaches the weights (one scalar check per step)
-        if not bool(torch.isfinite(terms["total"])):
-            self._stop_nonfinite(terms, batch)
+        if self.read_every == 1:  # stop before a NaN or inf reaches the weights
+            if not bool(torch.isfinite(terms["total"])):
+                self._stop_nonfinite(terms, batch)
+        else:  # counted on the device, read every `read_every` steps
+            bad = torch.isfinite(terms["total"].detach()).logical_not().to(torch.int64)
+            if self._nonfinite is None:
+                self._nonfinite, self._unread_from = bad, self.global_step
+            else:
+                self._nonfinite = self._nonfinite + bad
+            if (self.global_step + 1) % self.read_every == 0:
+                self.read_nonfinite()
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()},
                       batch_size=batch.size, prog_bar=False)
-        self.log("train/loss", terms["total"].detach(), batch_size=batch.size, prog_bar=True)
+        # a progress-bar value is read back every step; a lean step's bar reads it itself
+        self.log("train/loss", terms["total"].detach(), batch_size=batch.size,
+                 prog_bar=self.read_every == 1)
         return terms["total"]
 
     def loss_terms(self, batch: Window) -> dict[str, Tensor]:
@@ -136,6 +153,37 @@ class DynamicsModule(L.LightningModule):
             f"{self.current_epoch}, step {self.global_step}, stage {self.stage_index + 1}; the "
             f"batch holds windows of {episodes}: check them (python -m ustar.data.verify "
             "root=<data.root>), or lower the learning rate if the run diverged")
+
+    def read_nonfinite(self) -> None:
+        """Raise `NonFiniteLossError` if a loss since the last read was not finite.
+
+        The one device-to-host read of a lean step (``lean_step``, `read_every` > 1):
+        every `read_every` steps, and before every validation, checkpoint and the end
+        of training, so that no checkpoint holds weights a non-finite step has touched.
+        """
+        if self._nonfinite is None:
+            return
+        bad, self._nonfinite = int(self._nonfinite), None
+        if bad:
+            raise NonFiniteLossError(
+                f"the training loss was NaN or inf in {bad} of the steps "
+                f"{self._unread_from}-{self.global_step} (stage {self.stage_index + 1}, epoch "
+                f"{self.current_epoch}; lean_step reads the check every {self.read_every} "
+                "steps): rerun with lean_step=false to stop at the first such step and name "
+                "its batch's episodes, check the data (python -m ustar.data.verify "
+                "root=<data.root>), or lower the learning rate if the run diverged")
+
+    def on_validation_epoch_start(self) -> None:
+        """Read the lean step's non-finite check before validating."""
+        self.read_nonfinite()
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Refuse to save weights a non-finite lean step has touched."""
+        self.read_nonfinite()
+
+    def on_train_end(self) -> None:
+        """Read the lean step's non-finite check at the end of training."""
+        self.read_nonfinite()
 
     # -- validation / test --------------------------------------------------------------
     def _one_step(self, batch: Window, metrics: Any, prefix: str) -> None:
