@@ -38,9 +38,18 @@ def test_e2_smoke_run_writes_metrics_logs_and_checkpoints(cfg) -> None:
     assert 50 < saved["resources/peak_rss_mb"] < 64_000  # this process's peak, in MB
 
 
-def test_same_seed_gives_same_metrics_on_cpu(cfg, tmp_path: Path) -> None:
+def test_same_seed_gives_same_metrics_on_cpu(cfg, tmp_path: Path, monkeypatch) -> None:
+    """The same metrics, also when the second run's step is lean (``lean_step=true``)."""
+    reads: list[int] = []
+    read = DynamicsModule.read_nonfinite
+    monkeypatch.setattr(DynamicsModule, "read_nonfinite",
+                        lambda self: reads.append(self.read_every) or read(self))
     a = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'a'}"))
-    b = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'b'}"))
+    assert set(reads) == {1}
+    reads.clear()
+    b = run(cfg("experiment=E3", f"paths.output_dir={tmp_path / 'b'}", "lean_step=true",
+                "trainer.log_every_n_steps=3"))
+    assert set(reads) == {3}  # run() wired the lean step
     drop = {k for k in a if k.startswith(("time/", "resources/"))}  # the machine's, not the run's
     assert {k: v for k, v in a.items() if k not in drop} == {
         k: v for k, v in b.items() if k not in drop}

@@ -335,9 +335,14 @@ def validate(cfg: DictConfig) -> Plan:
                           f"physics prior, and {cfg.name} has no residual (it needs "
                           "model.net.physics and model.net.encoder: E3, E4, E5, E7, E9): use "
                           "such an experiment, or drop model.prior_penalty")
-    if cfg.get("lean_step", "auto") not in (True, False, "auto"):
-        raise ConfigError(f"lean_step={cfg.lean_step}: use true, false or auto (auto: true "
-                          "on a GPU)")
+    lean = cfg.get("lean_step", "auto")
+    if not (isinstance(lean, bool) or lean == "auto"):
+        raise ConfigError(f"lean_step={lean}: use true, false or auto (auto: true on a GPU)")
+    every = cfg.trainer.get("log_every_n_steps")
+    if is_lean(cfg) and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+        raise ConfigError(f"trainer.log_every_n_steps={every}: a lean step (lean_step) reads "
+                          "its non-finite check and shows its loss every that many steps; use "
+                          "an integer >= 1, or lean_step=false")
     compile_physics = cfg.get("compile", False)
     if not isinstance(compile_physics, bool):
         raise ConfigError(f"compile={compile_physics}: not true or false")
@@ -524,7 +529,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         callbacks.insert(0, schedule)
     trainer_spec = to_plain(cfg.trainer)
     if is_lean(cfg):  # reads every log interval, not every step (docs/training.md)
-        every = int(trainer_spec.get("log_every_n_steps", 50))
+        every = int(trainer_spec["log_every_n_steps"])  # validated
         module.read_every = every
         if trainer_spec.get("enable_progress_bar", True):
             callbacks.append(LeanProgressBar(refresh_rate=every))

@@ -13,6 +13,7 @@ uninterrupted one.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -48,25 +49,41 @@ class ShardedBatchSampler(Sampler[list[int] | Tensor]):
     (at most ``world - 1`` per epoch) are left out, and a last batch shorter than ``world``
     is left out whole.
 
-    With `device`, each epoch's order (the same draws from `generator`) is copied to `device`
-    once and the batches are slices of it: no per-batch host-to-device copy. Without
-    `generator` the order is sequential (evaluation loaders).
+    With `device`, each epoch's order is copied to `device` once and the batches are slices
+    of it: no per-batch host-to-device copy. The generator is drawn from exactly as the
+    host path draws from it, epoch by epoch and also when an epoch is cut short
+    (``limit_train_batches``), so both paths train on the same batches. Without `generator`
+    the order is sequential (evaluation loaders).
     """
 
     def __init__(self, n: int, batch_size: int, generator: torch.Generator | None = None,
                  rank: int = 0, world: int = 1, device: torch.device | None = None) -> None:
         self.order: Sampler[int] = (SequentialSampler(range(n)) if generator is None
                                     else RandomSampler(range(n), generator=generator))
-        self.batches = BatchSampler(self.order, batch_size, drop_last=False)
         self.n, self.batch_size, self.rank, self.world = n, batch_size, rank, world
         self.device = device
 
+    def _device_batches(self) -> Iterator[Tensor]:
+        """`BatchSampler`'s batches as slices of one device copy of the order.
+
+        `RandomSampler` draws the whole permutation when its first index is asked for and
+        one more (empty) permutation when it is asked past its last; `BatchSampler` asks
+        past the last before a partial last batch, or after a full one when the next batch
+        is asked for. Asking at the same moments makes the same draws.
+        """
+        indices = iter(self.order)
+        order = torch.tensor(list(islice(indices, self.n)), dtype=torch.int64).to(self.device)
+        for start in range(0, self.n, self.batch_size):
+            if self.n - start < self.batch_size:
+                next(indices, None)
+            yield order[start:start + self.batch_size]
+        if self.n % self.batch_size == 0:
+            next(indices, None)
+
     def __iter__(self) -> Iterator[list[int] | Tensor]:
-        if self.device is None:
-            batches: Iterator[list[int] | Tensor] = iter(self.batches)
-        else:  # the sampler is exhausted, as BatchSampler exhausts it: the same draws
-            order = torch.tensor(list(self.order), dtype=torch.int64).to(self.device)
-            batches = (order[i:i + self.batch_size] for i in range(0, self.n, self.batch_size))
+        batches: Iterator[list[int] | Tensor] = (
+            iter(BatchSampler(self.order, self.batch_size, drop_last=False))
+            if self.device is None else self._device_batches())
         for batch in batches:
             size = len(batch) // self.world
             if size:
@@ -79,7 +96,7 @@ class ShardedBatchSampler(Sampler[list[int] | Tensor]):
 
 def on_device_problem(on_device: Any, num_workers: int) -> str | None:
     """Why ``data.on_device`` / ``data.num_workers`` cannot be used together, or None."""
-    if on_device not in (True, False, "auto"):
+    if not (isinstance(on_device, bool) or on_device == "auto"):
         return f"data.on_device={on_device}: use true, false or auto"
     if on_device is True and num_workers > 0:
         return (f"data.on_device=true gathers batches on the training device, which "
@@ -220,19 +237,16 @@ class FlightDataModule(L.LightningDataModule):
         """
         trainer = getattr(self, "trainer", None)
         world = 1 if trainer is None or shuffle is None else int(trainer.world_size)
-        device = self.data_device()
-        if device.type == "cpu" and world == 1:
-            return DataLoader(data, batch_size=self.batch_size, shuffle=shuffle is not None,
-                              generator=shuffle,
-                              collate_fn=identity_collate,  # type: ignore[arg-type]
-                              num_workers=self.num_workers,
-                              persistent_workers=self.num_workers > 0 and shuffle is None)
         rank = 0 if world == 1 else int(trainer.global_rank)  # type: ignore[union-attr]
+        device = self.data_device()
+        on_device = None if device.type == "cpu" else device
         batches = ShardedBatchSampler(len(data), self.batch_size, shuffle, rank, world,
-                                      None if device.type == "cpu" else device)
-        return DataLoader(data.to(device), batch_sampler=batches, generator=shuffle,
+                                      on_device)
+        return DataLoader(data if on_device is None else data.to(on_device),
+                          batch_sampler=batches, generator=shuffle,
                           collate_fn=identity_collate,  # type: ignore[arg-type]
-                          num_workers=self.num_workers)
+                          num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0 and shuffle is None)
 
     def train_dataloader(self) -> DataLoader:
         """Shuffled training windows with `horizon` targets (under DDP: this rank's share)."""

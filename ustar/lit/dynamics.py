@@ -26,7 +26,11 @@ GROUPS = ("physics", "encoder", "head", "gate", "variance")
 
 
 class NonFiniteLossError(UserError):
-    """The training loss became NaN or inf: training stops before the step is taken."""
+    """The training loss became NaN or inf: training stops.
+
+    Before the step is taken, or (``lean_step``) at the next read, before any checkpoint is
+    written.
+    """
 
 
 class DynamicsModule(L.LightningModule):
@@ -57,11 +61,12 @@ class DynamicsModule(L.LightningModule):
         self.stage_index = 0
         # device-to-host reads every n training steps: 1 checks each loss (naming the batch
         # of a non-finite one) and shows it in the progress bar; train.py's lean_step sets
-        # trainer.log_every_n_steps, which keeps the step itself free of reads
+        # it to trainer.log_every_n_steps, which keeps the step itself free of reads
         # (`read_nonfinite`, `ustar.callbacks.progress.LeanProgressBar`)
         self.read_every = 1
         self._nonfinite: Tensor | None = None  # unread steps whose loss was not finite
-        self._unread_from = 0  # the first of those steps
+        self._unread = (0, 0)  # the first and last of those steps
+        self._failure: str | None = None  # once raised, every later read raises it again
         probabilistic = self.net.probabilistic
         self.val_metrics = regression_metrics("val/one_step_", probabilistic)
         self.test_metrics = regression_metrics("test/one_step_", probabilistic)
@@ -86,14 +91,16 @@ class DynamicsModule(L.LightningModule):
         else:  # counted on the device, read every `read_every` steps
             bad = torch.isfinite(terms["total"].detach()).logical_not().to(torch.int64)
             if self._nonfinite is None:
-                self._nonfinite, self._unread_from = bad, self.global_step
+                self._nonfinite, self._unread = bad, (self.global_step, self.global_step)
             else:
                 self._nonfinite = self._nonfinite + bad
+                self._unread = (self._unread[0], self.global_step)
             if (self.global_step + 1) % self.read_every == 0:
                 self.read_nonfinite()
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()},
                       batch_size=batch.size, prog_bar=False)
-        # a progress-bar value is read back every step; a lean step's bar reads it itself
+        # Lightning converts every progress-bar value to a number after each step
+        # (its logger connector's on_batch_end); a lean step's bar reads the loss itself
         self.log("train/loss", terms["total"].detach(), batch_size=batch.size,
                  prog_bar=self.read_every == 1)
         return terms["total"]
@@ -160,18 +167,28 @@ class DynamicsModule(L.LightningModule):
         The one device-to-host read of a lean step (``lean_step``, `read_every` > 1):
         every `read_every` steps, and before every validation, checkpoint and the end
         of training, so that no checkpoint holds weights a non-finite step has touched.
+        Under DDP the count is summed over the ranks (every rank reads at the same steps),
+        so all of them stop together, not only the one whose shard went non-finite. Once
+        raised, the error stands: a later save (an exception handler's) raises it again.
         """
+        if self._failure is not None:
+            raise NonFiniteLossError(self._failure)
         if self._nonfinite is None:
             return
-        bad, self._nonfinite = int(self._nonfinite), None
+        count = self._nonfinite
+        if self._trainer is not None and self._trainer.world_size > 1:
+            count = self._trainer.strategy.reduce(count, reduce_op="sum")
+        bad, self._nonfinite = int(count), None
         if bad:
-            raise NonFiniteLossError(
-                f"the training loss was NaN or inf in {bad} of the steps "
-                f"{self._unread_from}-{self.global_step} (stage {self.stage_index + 1}, epoch "
-                f"{self.current_epoch}; lean_step reads the check every {self.read_every} "
-                "steps): rerun with lean_step=false to stop at the first such step and name "
-                "its batch's episodes, check the data (python -m ustar.data.verify "
-                "root=<data.root>), or lower the learning rate if the run diverged")
+            first, last = self._unread
+            self._failure = (
+                f"the training loss was NaN or inf in {bad} of the steps {first}-{last} "
+                f"(read in stage {self.stage_index + 1}, epoch {self.current_epoch}; "
+                f"lean_step reads the check every {self.read_every} steps): rerun with "
+                "lean_step=false to stop at the first such step and name its batch's "
+                "episodes, check the data (python -m ustar.data.verify root=<data.root>), "
+                "or lower the learning rate if the run diverged")
+            raise NonFiniteLossError(self._failure)
 
     def on_validation_epoch_start(self) -> None:
         """Read the lean step's non-finite check before validating."""
