@@ -6,8 +6,28 @@ every candidate of a round alike); the fastest round is the least disturbed one.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
+
+import torch
+
+
+def synced(device: torch.device) -> float:
+    """The clock, once `device` has finished what was queued (CUDA runs asynchronously)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()
+
+
+def device_or_exit(name: str, script: str) -> torch.device:
+    """`name` as a device; exits with status 2 and one line where torch sees no CUDA GPU."""
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        print(f"{script}: --device {name}: torch sees no CUDA GPU on this machine; use "
+              "--device cpu", file=sys.stderr)
+        raise SystemExit(2)
+    return device
 
 
 def interleaved_s(fns: dict[str, Callable[[], object]], rounds: int, budget_s: float,

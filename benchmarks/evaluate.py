@@ -12,6 +12,12 @@ GRU weights (issue 11: stateful / window),
 the sampled rollout's cost per particle-step at N = 1, 8, 32 particles against the
 deterministic rollout's cost per sample-step at the same total batch (target <= 1.2) and the
 one-step latency at batch 1 and 256.
+
+``--device cuda`` times the rollouts on the GPU (the net and the episodes moved there once,
+the clock read after ``torch.cuda.synchronize``) and leaves out the whole evaluation and the
+one-step latency table, which run on the CPU as evaluation does.
+
+    python benchmarks/evaluate.py --run RUN_DIR --device cuda
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+import bench_timing  # benchmarks/ is the script's folder: on the path
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
@@ -46,7 +53,11 @@ def main() -> None:
                         help="total rows (starts x particles) of the sampling comparison")
     parser.add_argument("--skip-eval", action="store_true",
                         help="time only the rollouts, not the whole evaluation")
+    parser.add_argument("--device", default="cpu",
+                        help="where the rollouts are timed: cpu, or cuda (implies --skip-eval)")
     args = parser.parse_args()
+    device = bench_timing.device_or_exit(args.device, "benchmarks/evaluate.py")
+    on_gpu = device.type == "cuda"
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose("train", overrides=[f"experiment={args.experiment}", "budget=smoke",
                                           "eval=false", "paths.output_dir=unused"])
@@ -58,27 +69,32 @@ def main() -> None:
         run(cfg)
     settings = to_plain(cfg.evaluation)
     start = time.perf_counter()
-    if not args.skip_eval:
+    if not (args.skip_eval or on_gpu):
         evaluate_run(run_dir, settings)
     total = time.perf_counter() - start
     _, module, _ = load_run(run_dir)
-    net = module.net
+    cpu_net = module.net
     run_cfg = load_run(run_dir)[0]
     episodes = load_dataset(run_cfg.data.root, ["test"]).episodes("test")
     H = int(run_cfg.data.history)
-    states = torch.from_numpy(np.stack([e.states[:H] for e in episodes])).float()
-    controls = torch.from_numpy(np.stack([e.controls for e in episodes])).float()
-    wind = torch.from_numpy(np.stack([e.wind for e in episodes])).float()
+    states = torch.from_numpy(np.stack([e.states[:H] for e in episodes])).float().to(device)
+    controls = torch.from_numpy(np.stack([e.controls for e in episodes])).float().to(device)
+    wind = torch.from_numpy(np.stack([e.wind for e in episodes])).float().to(device)
+    net = cpu_net.to(device)
     with torch.no_grad():
-        one = median_ms(lambda: net(states, controls[:, :H], wind[:, :H]))
-        per_step = median_ms(lambda: rollout(net, states, controls, wind, args.steps),
+        one = median_ms(synced(device, lambda: net(states, controls[:, :H], wind[:, :H])))
+        per_step = median_ms(synced(device, lambda: rollout(net, states, controls, wind,
+                                                            args.steps)),
                              repeats=5, warmup=1) / args.steps
-        costs = cost(net, episodes, H, settings["cost"])
         encoders = encoder_paths(net, states, controls, wind, args.steps)
     sampling = sampling_costs(net, states, controls, wind, args.steps, args.batch) \
         if net.probabilistic else {}
-    print(f"run {run_dir} ({run_cfg.name}); torch threads {torch.get_num_threads()}")
-    if not args.skip_eval:
+    with torch.no_grad():
+        costs = {} if on_gpu else cost(cpu_net, episodes, H, settings["cost"])
+    where = (torch.cuda.get_device_name(device) if on_gpu
+             else f"cpu, torch threads {torch.get_num_threads()}")
+    print(f"run {run_dir} ({run_cfg.name}); device {where}")
+    if not (args.skip_eval or on_gpu):
         print(f"evaluate on {settings['subsets']}: {total:.1f} s")
     for n, (det_us, sam_us) in sampling.items():
         print(f"sampled rollout, N = {n:2d} ({args.batch // n} starts x {n}): "
@@ -91,8 +107,18 @@ def main() -> None:
               f"{len(episodes)}, {args.steps} steps)")
     if len(encoders) == 2:
         print(f"stateful / window: {encoders['stateful'] / encoders['window']:.3f}")
-    print(f"one-step latency: batch 1 {costs['cost/one_step_ms_b1']:.3f} ms, batch 256 "
-          f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
+    if costs:
+        print(f"one-step latency: batch 1 {costs['cost/one_step_ms_b1']:.3f} ms, batch 256 "
+              f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
+
+
+def synced(device: torch.device, fn):
+    """`fn`, returning once `device` has finished it (for wall-clock timing)."""
+    def call():
+        out = fn()
+        bench_timing.synced(device)
+        return out
+    return call
 
 
 def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
@@ -110,10 +136,10 @@ def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
         for name in out:
             net.encoder.stateful = name == "stateful"
             net.history_frame = "increment" if name == "stateful" else "current"  # E5s / E5
-            t0 = time.perf_counter()
+            t0 = bench_timing.synced(states.device)
             rollout(net, states, controls, wind, steps)
             if k:
-                out[name].append(1e3 * (time.perf_counter() - t0) / steps)
+                out[name].append(1e3 * (bench_timing.synced(states.device) - t0) / steps)
     net.encoder.stateful, net.history_frame = was, frame
     return {name: float(np.median(v)) for name, v in out.items()}
 
@@ -129,18 +155,20 @@ def sampling_costs(net, states, controls, wind, steps: int, batch: int, repeats:
     for n in (1, 8, 32):
         starts = max(1, batch // n)
         rows = starts * n
-        start_idx, row_idx = torch.arange(starts) % len(states), torch.arange(rows) % len(states)
+        start_idx = torch.arange(starts, device=states.device) % len(states)
+        row_idx = torch.arange(rows, device=states.device) % len(states)
         det = partial(rollout, net, states[row_idx], controls[row_idx], wind[row_idx], steps)
         sam = partial(sample_rollout, net, states[start_idx], controls[start_idx],
-                      wind[start_idx], steps, n, torch.Generator().manual_seed(0))
+                      wind[start_idx], steps, n,
+                      torch.Generator(states.device).manual_seed(0))
         times: dict[str, list[float]] = {"det": [], "sam": []}
         with torch.no_grad():
             for k in range(repeats + 1):
                 for name, fn in (("det", det), ("sam", sam)):
-                    t0 = time.perf_counter()
+                    t0 = bench_timing.synced(states.device)
                     fn()
                     if k:  # the first pair warms up
-                        times[name].append(time.perf_counter() - t0)
+                        times[name].append(bench_timing.synced(states.device) - t0)
         per = {k: 1e6 * float(np.median(v)) / (steps * rows) for k, v in times.items()}
         out[n] = (per["det"], per["sam"])
     return out

@@ -18,7 +18,11 @@ The full-protocol estimates come from measured per-stage epoch times.
    functions with the same AdamW and gradient clipping: samples per second, the
    Lightning/plain time ratio of the training loop (target <= 1.15) and, beside it, the
    ratio including Trainer set-up and teardown (fixed costs that a short benchmark
-   inflates), seconds per full-protocol epoch and peak memory (RSS).
+   inflates), seconds per full-protocol epoch and peak memory (RSS); and the same Lightning
+   loop with the lean step (``lean_step``: no device-to-host read per step), the GPU default.
+
+``--device cuda`` runs every timing on the GPU (modules and batches moved there once, the
+clock read after ``torch.cuda.synchronize``); the default is the CPU.
 
 Its full-protocol estimates time plain-loop steps, on tiny data by default: they have come
 out 20-40 % short of real runs here. ``benchmarks/full_protocol.py`` times one real epoch of
@@ -27,6 +31,7 @@ every stage instead, the estimate to trust.
     python benchmarks/train.py                 # tiny generated data (seconds to make)
     python benchmarks/train.py --root DIR      # an existing dataset folder
     python benchmarks/train.py --json          # also one machine-readable JSON line
+    python benchmarks/train.py --device cuda   # on a GPU (benchmarks/gpu.sh runs both)
 """
 
 from __future__ import annotations
@@ -36,9 +41,9 @@ import json
 import math
 import resource
 import tempfile
-import time
 from pathlib import Path
 
+import bench_timing  # benchmarks/ is the script's folder: on the path
 import lightning as L
 import torch
 from hydra import compose, initialize_config_dir
@@ -52,6 +57,14 @@ from ustar.types import Window
 from ustar.utils.build import build
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
+
+
+DEVICE = torch.device("cpu")  # where every timing runs (--device)
+
+
+def synced() -> float:
+    """The clock, once `DEVICE` has finished what was queued."""
+    return bench_timing.synced(DEVICE)
 
 
 def compose_experiment(experiment: str, *overrides: str):
@@ -77,7 +90,7 @@ def training_batches(dm: FlightDataModule, n: int) -> list:
     batches: list = []
     while len(batches) < n:  # cycle small datasets
         batches.extend(dm.train_dataloader())
-    return batches[:n]
+    return [b.to(DEVICE) for b in batches[:n]]
 
 
 def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> DynamicsModule:
@@ -91,20 +104,20 @@ def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> Dynamics
     module.net.norm.set(dm.stats)
     module.horizon = horizon
     module.loss_weights = {"mse": 1.0} if horizon == 1 else {"rollout": 1.0}
-    return module
+    return module.to(DEVICE)
 
 
 def plain_loop(module: DynamicsModule, batches: list, clip: float) -> float:
     """The same optimisation step without Lightning (`DynamicsModule.loss_terms`); seconds."""
     opt = module.configure_optimizers()
-    start = time.perf_counter()
+    start = synced()
     for batch in loader_of(batches):
         loss = module.loss_terms(batch)["total"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
         opt.step()
-    return time.perf_counter() - start
+    return synced() - start
 
 
 class BatchList(Dataset):
@@ -130,23 +143,29 @@ class EpochTimer(L.Callback):
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Start the clock."""
-        self.start = time.perf_counter()
+        self.start = synced()
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         """Stop the clock: `seconds` of the epoch."""
-        self.seconds = time.perf_counter() - self.start
+        self.seconds = synced() - self.start
 
 
-def lightning_loop(module: DynamicsModule, batches: list, clip: float) -> tuple[float, float]:
-    """Returns (seconds of the training epoch, seconds of the whole fit call)."""
+def lightning_loop(module: DynamicsModule, batches: list, clip: float, lean: bool = False
+                   ) -> tuple[float, float]:
+    """Returns (seconds of the training epoch, seconds of the whole fit call).
+
+    `lean`: the lean step (``lean_step=true``), reading back every 50 steps.
+    """
     timer = EpochTimer()
-    trainer = L.Trainer(max_epochs=1, accelerator="cpu", devices=1, logger=False,
+    module.read_every = 50 if lean else 1
+    trainer = L.Trainer(max_epochs=1, accelerator="gpu" if DEVICE.type == "cuda" else "cpu",
+                        devices=1, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False,
                         enable_model_summary=False, gradient_clip_val=clip,
                         limit_val_batches=0, num_sanity_val_steps=0, callbacks=[timer])
-    start = time.perf_counter()
+    start = synced()
     trainer.fit(module, train_dataloaders=loader_of(batches))
-    return timer.seconds, time.perf_counter() - start
+    return timer.seconds, synced() - start
 
 
 def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], steps: int,
@@ -175,15 +194,15 @@ def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], step
 
 def validation_seconds(module: DynamicsModule, dm: FlightDataModule, batches: int) -> float:
     """Seconds per one-step validation batch (the forward the validation pass runs)."""
-    loader = list(dm.val_dataloader())
+    loader = [b.to(DEVICE) for _, b in zip(range(batches), dm.val_dataloader())]
     module.eval()
     with torch.no_grad():
         module.predict_window(loader[0])
-        start = time.perf_counter()
+        start = synced()
         for i in range(batches):
             module.predict_window(loader[i % len(loader)])
     module.train()
-    return (time.perf_counter() - start) / batches
+    return (synced() - start) / batches
 
 
 def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: int,
@@ -248,7 +267,10 @@ def main() -> None:
                         help="leave out the Lightning against plain table")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON line with the headline numbers at the end")
+    parser.add_argument("--device", default="cpu", help="cpu, or cuda (a CUDA GPU)")
     args = parser.parse_args()
+    global DEVICE
+    DEVICE = bench_timing.device_or_exit(args.device, "benchmarks/train.py")
     horizons = [int(h) for h in args.horizons.split(",") if h]
     torch.set_num_threads(torch.get_num_threads())
     root = args.root or tiny_dataset("bench")
@@ -262,10 +284,11 @@ def main() -> None:
 
     full = compose_dataset_config()  # the default dataset: what one full-protocol epoch sees
     samples = round(full["episode_s"] / full["dt"]) + 1
+    where = (torch.cuda.get_device_name(DEVICE) if DEVICE.type == "cuda"
+             else f"cpu, torch threads {torch.get_num_threads()}")
     print(f"dataset {root}: {len(dm.windows('train', 8))} training windows; {args.steps} "
-          f"steps of batch "
-          f"{args.batch_size}; torch threads {torch.get_num_threads()}")
-    result: dict[str, float] = {}
+          f"steps of batch {args.batch_size}; device {where}")
+    result: dict[str, float | str] = {"device": where}
     print(f"time per optimiser step, batch {args.batch_size}, plain loop:")
     table = horizon_table(dm, batches, horizons, args.horizon_steps, args.long_steps)
     for h, r in table.items():
@@ -287,7 +310,7 @@ def main() -> None:
         report_memory(result, args.json)
         return
     print(f"{'variant':8s} {'horizon':>7s} {'plain samp/s':>13s} {'lightning samp/s':>17s} "
-          f"{'ratio':>6s} {'with set-up':>12s} {'s/epoch (full)':>15s}")
+          f"{'ratio':>6s} {'with set-up':>12s} {'s/epoch (full)':>15s} {'lean ratio':>11s}")
     for experiment in ("E2", "E5"):
         for horizon in (1, 8):
             torch.manual_seed(0)
@@ -296,19 +319,30 @@ def main() -> None:
             t_plain = plain_loop(make_module(experiment, dm, horizon), batches[2:], 1.0)
             t_light, t_fit = lightning_loop(make_module(experiment, dm, horizon), batches[2:],
                                             1.0)
+            t_lean, _ = lightning_loop(make_module(experiment, dm, horizon), batches[2:], 1.0,
+                                       lean=True)
             n = args.steps * args.batch_size
             full_windows = full["subsets"]["train"]["count"] * (samples - dm.history - horizon + 1)
             epoch_s = t_light / args.steps * (full_windows / args.batch_size)
             print(f"{experiment:8s} {horizon:7d} {n / t_plain:13.0f} {n / t_light:17.0f} "
-                  f"{t_light / t_plain:6.3f} {t_fit / t_plain:12.3f} {epoch_s:15.1f}")
+                  f"{t_light / t_plain:6.3f} {t_fit / t_plain:12.3f} {epoch_s:15.1f} "
+                  f"{t_lean / t_plain:11.3f}")
+            result[f"{experiment.lower()}_h{horizon}_lightning_over_plain"] = round(
+                t_light / t_plain, 4)
+            result[f"{experiment.lower()}_h{horizon}_lean_over_plain"] = round(
+                t_lean / t_plain, 4)
     report_memory(result, args.json)
 
 
-def report_memory(result: dict[str, float], as_json: bool) -> None:
+def report_memory(result: dict[str, float | str], as_json: bool) -> None:
     """Print peak memory and, with ``--json``, the result line."""
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS): {peak_mb:.0f} MB")
     result["peak_rss_mb"] = round(peak_mb)
+    if DEVICE.type == "cuda":
+        gpu_mb = torch.cuda.max_memory_allocated(DEVICE) / 2**20
+        print(f"peak GPU memory (allocated): {gpu_mb:.0f} MB")
+        result["peak_gpu_mb"] = round(gpu_mb)
     if as_json:
         print(json.dumps(result, sort_keys=True))
 
