@@ -24,9 +24,10 @@ The full-protocol estimates come from measured per-stage epoch times.
 ``--device cuda`` runs every timing on the GPU (modules and batches moved there once, the
 clock read after ``torch.cuda.synchronize``); the default is the CPU.
 
-Its full-protocol estimates time plain-loop steps, on tiny data by default: they have come
-out 20-40 % short of real runs here. ``benchmarks/full_protocol.py`` times one real epoch of
-every stage instead, the estimate to trust.
+Its full-protocol estimates time plain-loop steps, on tiny data by default. Under equal
+conditions (``--root`` the default dataset, the same threads and load) they came within
+about 15 % of one real epoch of every stage (docs/training.md); ``benchmarks/full_protocol.py``
+times those real epochs, the Lightning loop and its callbacks included, and takes longer.
 
     python benchmarks/train.py                 # tiny generated data (seconds to make)
     python benchmarks/train.py --root DIR      # an existing dataset folder
