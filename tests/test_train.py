@@ -12,6 +12,7 @@ import torch
 
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.cli.train import ConfigError, run, validate
+from ustar.errors import UserError, user_error_in
 from ustar.lit.dynamics import DynamicsModule
 from ustar.utils.build import build
 
@@ -181,6 +182,30 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
     assert resumed["global_step"] == 21
     for k, v in shared["state_dict"].items():
         torch.testing.assert_close(resumed["state_dict"][k], v, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.slow  # two spawned processes, twice: about 30 s on 2 cores
+@pytest.mark.parametrize("lean", ["false", "true"])
+def test_a_ddp_rank_stops_a_diverged_run_as_a_user_error(cfg, tmp_path: Path, lean: str) -> None:
+    """A rank's NonFiniteLossError reaches the launching process as the same user error.
+
+    Also with the lean step, whose count the ranks sum, so both stop at the same read.
+    """
+    with pytest.raises(UserError, match="NaN or inf" if lean == "true" else "loss is nan"):
+        run(cfg("experiment=E2", "trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2",
+                "data.batch_size=8", "torch_threads=2", "model.optimizer.lr=1e30",
+                f"lean_step={lean}", "trainer.log_every_n_steps=2",
+                f"paths.output_dir={tmp_path}"))
+    assert not (tmp_path / "checkpoints/last.ckpt").exists()
+
+
+def test_a_ddp_ranks_trace_names_the_user_error_it_raised() -> None:
+    trace = ("\n\n-- Process 1 terminated with the following error:\nTraceback (most recent "
+             "call last):\n  File \"x.py\", line 1, in f\n    raise NonFiniteLossError(\n"
+             "ustar.lit.dynamics.NonFiniteLossError: the training loss is nan (terms ['mse'])\n")
+    assert str(user_error_in(trace)) == "the training loss is nan (terms ['mse'])"
+    assert user_error_in(trace.replace("ustar.lit.dynamics.", "other.")) is None
+    assert user_error_in("Traceback ...\nRuntimeError: CUDA out of memory\n") is None
 
 
 @pytest.mark.parametrize(("n", "batch", "world"), [(37, 8, 2), (37, 8, 4), (17, 6, 3),

@@ -23,6 +23,7 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import InterpolationResolutionError
+from torch.multiprocessing import ProcessRaisedException
 
 from ustar import runs
 from ustar.callbacks.progress import LeanProgressBar
@@ -37,7 +38,7 @@ from ustar.data.episodes import (
 )
 from ustar.data.generate import CONF_DIR
 from ustar.data.own import check_source, split_folder
-from ustar.errors import ConfigError
+from ustar.errors import ConfigError, user_error_in
 from ustar.lit.dynamics import DynamicsModule
 from ustar.models.predictor import resolve_history_frame
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -541,7 +542,14 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if schedule is not None:
         start = time.perf_counter()
         with rank_threads(threads, trainer.world_size):
-            trainer.fit(module, datamodule=datamodule, ckpt_path=plan.resume, weights_only=True)
+            try:
+                trainer.fit(module, datamodule=datamodule, ckpt_path=plan.resume,
+                            weights_only=True)
+            except ProcessRaisedException as err:  # a DDP rank's error, as its trace's text
+                user = user_error_in(str(err))
+                if user is None:
+                    raise
+                raise user from None
         timing["train_s"] = time.perf_counter() - start
         # the model after its whole schedule is what is tested and evaluated (a one-step
         # "best" epoch would discard rollout and uncertainty stages); best.ckpt stays for users

@@ -175,14 +175,15 @@ class DynamicsModule(L.LightningModule):
             raise NonFiniteLossError(self._failure)
         if self._nonfinite is None:
             return
-        count = self._nonfinite
+        count, ranks = self._nonfinite, ""
         if self._trainer is not None and self._trainer.world_size > 1:
             count = self._trainer.strategy.reduce(count, reduce_op="sum")
+            ranks = f" (counted on each of {self._trainer.world_size} DDP ranks)"
         bad, self._nonfinite = int(count), None
         if bad:
             first, last = self._unread
             self._failure = (
-                f"the training loss was NaN or inf in {bad} of the steps {first}-{last} "
+                f"the training loss was NaN or inf in {bad} of the steps {first}-{last}{ranks} "
                 f"(read in stage {self.stage_index + 1}, epoch {self.current_epoch}; "
                 f"lean_step reads the check every {self.read_every} steps): rerun with "
                 "lean_step=false to stop at the first such step and name its batch's "
