@@ -171,7 +171,8 @@ def earlier_conversion(paths: dict[str, Path]) -> None:
 
 #: (key, value, slow): train.py keys that must be refused before the run folder is used.
 BAD_INTEGERS = [("seed", "abc", False), ("seed", "-1", True), ("data.batch_size", "0", True),
-                ("data.train_stride", "0", True), ("data.num_workers", "-1", True)]
+                ("data.train_stride", "0", True), ("data.num_workers", "-1", True),
+                ("trainer.check_val_every_n_epoch", "0", True)]
 
 RUN_CASES: list[Case] = [
     *[Case(f"train_{key}_{value}", (*TRAIN, f"{key}={value}"), f"{key}={value}",

@@ -427,6 +427,7 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
 @pytest.mark.parametrize(("override", "message"), [
     ("model.net.encoder._target_=torch.nn.LSTM", "is not a known encoder"),
     ("+trainer.max_epochs=99", "the stage schedule sets the epochs"),
+    ("trainer.check_val_every_n_epoch=0", r"check_val_every_n_epoch=0: not an integer >= 1"),
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
     ("schedule.stages.0.epochs=0", "must be >= 1"),

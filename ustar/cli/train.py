@@ -215,7 +215,8 @@ class Plan:
 #: Integer keys and their smallest allowed value, checked before the run folder is used.
 #: Seeds are numpy's 32-bit seeds (Lightning's seed_everything refuses larger ones).
 INTEGER_KEYS = {"seed": 0, "data.batch_size": 1, "data.train_stride": 1,
-                "data.eval_stride": 1, "data.num_workers": 0}
+                "data.eval_stride": 1, "data.num_workers": 0,
+                "trainer.check_val_every_n_epoch": 1}
 SEED_MAX = 2**32 - 1
 
 
