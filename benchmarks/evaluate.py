@@ -67,6 +67,8 @@ def main() -> None:
         cfg.paths.output_dir = run_dir
         cfg.trainer.enable_progress_bar = False
         run(cfg)
+        torch.use_deterministic_algorithms(False)  # the smoke run's Trainer left them on
+        torch.backends.cudnn.deterministic = False
     settings = to_plain(cfg.evaluation)
     start = time.perf_counter()
     if not (args.skip_eval or on_gpu):

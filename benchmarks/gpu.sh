@@ -14,14 +14,17 @@
 #                                 per step, window against stateful encoder
 #   full_protocol_E5.log          benchmarks/full_protocol.py --experiment E5 trainer=gpu:
 #                                 one real epoch of each of E5's six stages, the full E5 time
-# Each check has its own time limit (seconds: TRAIN_S, EVAL_S, FULL_S) and a failed one does
-# not stop the next; the exit status is the number of checks that failed.
+# Each check has its own time limit (seconds: TRAIN_S, EVAL_S, FULL_S; 150 + 90 + 200 by
+# default, so that the whole script ends within about 8 minutes) and a failed one does not
+# stop the next. Exit status: 0, 1 if a check failed (the summary line says which), 2 if the
+# machine cannot run them (no CUDA GPU, no usable wheels).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
 if [[ "${1:-}" == "--wheels" ]]; then
     mkdir -p .whl
-    grep -qx '/.whl/' .git/info/exclude 2>/dev/null || echo '/.whl/' >> .git/info/exclude
+    exclude=$(git rev-parse --git-path info/exclude)  # a worktree's .git is a file
+    grep -qx '/.whl/' "$exclude" 2>/dev/null || echo '/.whl/' >> "$exclude"
     python -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
         --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
         --platform manylinux2014_x86_64 -d .whl \
@@ -46,19 +49,19 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu
 python3 -c "import torch; print(torch.__version__, torch.cuda.get_device_name(0))" \
     | tee "$OUT/torch.txt"
 
-failed=0
+failed=()
 check() {  # check NAME SECONDS COMMAND...: one check, its output in $OUT/NAME.log
     local name=$1 limit=$2
     shift 2
     echo "== $name (at most $limit s): $*"
-    timeout "$limit" "$@" 2>&1 | tee "$OUT/$name.log"
+    timeout -k 15 "$limit" "$@" 2>&1 | tee "$OUT/$name.log"
     local rc=${PIPESTATUS[0]}
-    echo "== $name: exit $rc"
-    [[ $rc == 0 ]] || failed=$((failed + 1))
+    echo "== $name: exit $rc$([[ $rc == 124 ]] && echo " (its time limit)")"
+    [[ $rc == 0 ]] || failed+=("$name")
 }
-check train "${TRAIN_S:-240}" python3 benchmarks/train.py --device cuda --json
-check evaluate "${EVAL_S:-120}" python3 benchmarks/evaluate.py --device cuda --steps 250
-check full_protocol_E5 "${FULL_S:-300}" python3 benchmarks/full_protocol.py --experiment E5 \
+check train "${TRAIN_S:-150}" python3 benchmarks/train.py --device cuda --json
+check evaluate "${EVAL_S:-90}" python3 benchmarks/evaluate.py --device cuda --steps 250
+check full_protocol_E5 "${FULL_S:-200}" python3 benchmarks/full_protocol.py --experiment E5 \
     --json trainer=gpu
-echo "results in $OUT; $failed of 3 checks failed"
-exit "$failed"
+echo "results in $OUT; failed: ${failed[*]:-none}"
+[[ ${#failed[@]} == 0 ]]

@@ -155,12 +155,14 @@ def lightning_loop(module: DynamicsModule, batches: list, clip: float, lean: boo
                    ) -> tuple[float, float]:
     """Returns (seconds of the training epoch, seconds of the whole fit call).
 
-    `lean`: the lean step (``lean_step=true``), reading back every 50 steps.
+    `lean`: the lean step (``lean_step=true``), reading back every 10 steps (the trainer
+    preset's ``log_every_n_steps``).
     """
     timer = EpochTimer()
-    module.read_every = 50 if lean else 1
-    trainer = L.Trainer(max_epochs=1, accelerator="gpu" if DEVICE.type == "cuda" else "cpu",
-                        devices=1, logger=False,
+    module.read_every = 10 if lean else 1
+    gpu = DEVICE.type == "cuda"
+    trainer = L.Trainer(max_epochs=1, accelerator="gpu" if gpu else "cpu",
+                        devices=[DEVICE.index or 0] if gpu else 1, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False,
                         enable_model_summary=False, gradient_clip_val=clip,
                         limit_val_batches=0, num_sanity_val_steps=0, callbacks=[timer])
@@ -179,7 +181,7 @@ def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], step
     out: dict[int, dict[str, float]] = {}
     for horizon in horizons:
         n = steps if horizon < 50 else long_steps
-        warm = 1 if horizon < 50 else 0
+        warm = 1 if horizon < 50 or DEVICE.type == "cuda" else 0  # a GPU: each new shape
         out[horizon] = {}
         for experiment in ("E5", "E5s"):
             torch.manual_seed(0)

@@ -160,10 +160,12 @@ def test_report_columns_have_units_and_one_number_format() -> None:
 def test_eval_cli_subset_and_aggregate(cfg, tmp_path: Path) -> None:
     for seed in (1, 2):
         run(cfg("experiment=E2", "eval=true", f"seed={seed}",
+                "evaluation.figures.enabled=false",  # each run's own: tested elsewhere
                 f"paths.output_dir={tmp_path / 'multi' / f'seed{seed}'}"))
     run_dir = tmp_path / "multi" / "seed1"
     subprocess.run([sys.executable, str(ROOT / "eval.py"), f"run={run_dir}", "subset=ood_wind",
-                    "evaluation.cost.repeats=2", f"paths.log_dir={tmp_path / 'logs'}"],
+                    "evaluation.cost.repeats=2", "evaluation.figures.enabled=false",
+                    f"paths.log_dir={tmp_path / 'logs'}"],
                    check=True, cwd=ROOT, capture_output=True, timeout=300)
     partial = json.loads((run_dir / "eval/subset=ood_wind/metrics.json").read_text())
     assert "ood_wind/one_step_rmse" in partial and "test/one_step_rmse" not in partial

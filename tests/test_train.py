@@ -154,6 +154,16 @@ def test_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(cfg, tmp_path
     assert "train_shuffle_state" in resumed["FlightDataModule"]
 
 
+def test_last_checkpoint_is_written_every_epoch_when_validation_is_not(cfg, tmp_path: Path
+                                                                      ) -> None:
+    # validating every 2nd epoch must not leave a run cut after epoch 1 with nothing to resume
+    run(cfg("experiment=E2", "data.batch_size=8", "budget.limit_train_batches=3",
+            "trainer.check_val_every_n_epoch=2", "trainer.max_steps=3",
+            f"paths.output_dir={tmp_path}"))
+    last = torch.load(tmp_path / "checkpoints/last.ckpt", weights_only=True)
+    assert (last["epoch"], last["global_step"]) == (0, 3)
+
+
 @pytest.mark.slow  # two spawned processes: about 40 s on 2 cores
 def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: Path) -> None:
     """trainer=ddp (gloo, 2 spawned CPU processes) trains what one process trains.
@@ -205,6 +215,10 @@ def test_a_ddp_ranks_trace_names_the_user_error_it_raised() -> None:
              "ustar.lit.dynamics.NonFiniteLossError: the training loss is nan (terms ['mse'])\n")
     assert str(user_error_in(trace)) == "the training loss is nan (terms ['mse'])"
     assert user_error_in(trace.replace("ustar.lit.dynamics.", "other.")) is None
+    chained = (trace + "\nDuring handling of the above exception, another exception "
+               "occurred:\n\nTraceback (most recent call last):\n  File \"y.py\", line 2"
+               "\nRuntimeError: NCCL watchdog\n")
+    assert user_error_in(chained) is None  # the final exception is not the user's
     assert user_error_in("Traceback ...\nRuntimeError: CUDA out of memory\n") is None
 
 
@@ -428,6 +442,7 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     ("model.net.encoder._target_=torch.nn.LSTM", "is not a known encoder"),
     ("+trainer.max_epochs=99", "the stage schedule sets the epochs"),
     ("trainer.check_val_every_n_epoch=0", r"check_val_every_n_epoch=0: not an integer >= 1"),
+    ("trainer.check_val_every_n_epoch=1.5", r"check_val_every_n_epoch=1.5: not an integer"),
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
     ("schedule.stages.0.epochs=0", "must be >= 1"),

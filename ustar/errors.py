@@ -33,8 +33,13 @@ def user_error_in(trace: str) -> UserError | None:
         names.add(f"{cls.__module__}.{cls.__qualname__}")
         classes.extend(cls.__subclasses__())
     lines = trace.rstrip().splitlines()
-    for i in range(len(lines) - 1, -1, -1):
-        name, sep, message = lines[i].partition(": ")
-        if sep and name in names:
-            return UserError("\n".join([message, *lines[i + 1:]]))
-    return None
+    starts = [i for i, line in enumerate(lines) if line.startswith("Traceback (most recent")]
+    # the final exception: the first unindented line after its traceback's frames
+    header = next((i for i in range(starts[-1] + 1, len(lines))
+                   if lines[i] and not lines[i][0].isspace()), None) if starts else None
+    if header is None:
+        return None
+    name, sep, message = lines[header].partition(": ")
+    if not (sep and name in names):
+        return None
+    return UserError("\n".join([message, *lines[header + 1:]]))

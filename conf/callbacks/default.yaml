@@ -13,6 +13,7 @@ last_checkpoint:                  # every epoch, for resume (save_last only foll
   monitor: null
   save_top_k: 1
   every_n_epochs: 1
+  save_on_train_epoch_end: true   # every epoch also under trainer.check_val_every_n_epoch > 1
   filename: last
   enable_version_counter: false
 lr_monitor:

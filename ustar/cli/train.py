@@ -215,8 +215,7 @@ class Plan:
 #: Integer keys and their smallest allowed value, checked before the run folder is used.
 #: Seeds are numpy's 32-bit seeds (Lightning's seed_everything refuses larger ones).
 INTEGER_KEYS = {"seed": 0, "data.batch_size": 1, "data.train_stride": 1,
-                "data.eval_stride": 1, "data.num_workers": 0,
-                "trainer.check_val_every_n_epoch": 1}
+                "data.eval_stride": 1, "data.num_workers": 0}
 SEED_MAX = 2**32 - 1
 
 
@@ -296,6 +295,11 @@ def check_dataset_config(cfg: DictConfig) -> None:
 def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
     check_integers(cfg)
+    every = cfg.trainer.get("check_val_every_n_epoch")
+    if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+        raise ConfigError(f"trainer.check_val_every_n_epoch={every}: not an integer >= 1 (or "
+                          "null: validate by trainer.val_check_interval only); pass e.g. "
+                          "trainer.check_val_every_n_epoch=1")
     for target in cfg.get("allow_targets") or []:  # the user's own classes, trusted by name
         allow_target(str(target))
     check_loggers(cfg)

@@ -178,7 +178,7 @@ class DynamicsModule(L.LightningModule):
         count, ranks = self._nonfinite, ""
         if self._trainer is not None and self._trainer.world_size > 1:
             count = self._trainer.strategy.reduce(count, reduce_op="sum")
-            ranks = f" (counted on each of {self._trainer.world_size} DDP ranks)"
+            ranks = f" (summed over the {self._trainer.world_size} DDP ranks)"
         bad, self._nonfinite = int(count), None
         if bad:
             first, last = self._unread
