@@ -176,10 +176,12 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
               "budget.limit_train_batches=3", "torch_threads=1")
     ddp = ("trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2")
     one = run(cfg(*common, f"paths.output_dir={tmp_path / 'one'}"))
-    two = run(cfg(*common, *ddp, f"paths.output_dir={tmp_path / 'two'}"))
+    two = run(cfg(*common, *ddp, "logger=csv", f"paths.output_dir={tmp_path / 'two'}"))
     single = torch.load(tmp_path / "one/checkpoints/last.ckpt", weights_only=True)
     shared = torch.load(tmp_path / "two/checkpoints/last.ckpt", weights_only=True)
     assert single["global_step"] == shared["global_step"] == 21  # 7 epochs x 3 batches
+    # rank 0 logged the epochs; this process's headline row did not delete them
+    assert sorted(epoch_rows(tmp_path / "two")) == list(range(7))
     for k, v in single["state_dict"].items():
         torch.testing.assert_close(shared["state_dict"][k], v, rtol=1e-4, atol=1e-6)
     for key in ("val/one_step_rmse", "test/one_step_rmse", "test/one_step_nll"):
@@ -483,3 +485,22 @@ def test_every_epoch_logs_its_wall_time(cfg) -> None:
     times = {int(r["epoch"]): float(r["time/epoch_s"]) for r in rows if r.get("time/epoch_s")}
     assert sorted(times) == [0, 1]  # E2's two stages, one epoch each at the smoke budget
     assert all(t > 0 for t in times.values())
+
+
+def epoch_rows(run_dir: Path) -> dict[int, float]:
+    """``time/epoch_s`` by epoch from a run's ``logger=csv`` log."""
+    import csv
+
+    with (run_dir / "csv" / "metrics.csv").open() as f:
+        return {int(r["epoch"]): float(r["time/epoch_s"]) for r in csv.DictReader(f)
+                if r.get("time/epoch_s")}
+
+
+def test_a_run_resumed_into_its_own_folder_keeps_its_csv_rows(cfg, tmp_path: Path) -> None:
+    # Lightning's CSVLogger deletes an existing metrics.csv; logger=csv appends to it
+    common = ("experiment=E2", "logger=csv", "data.batch_size=8",
+              "budget.limit_train_batches=3", f"paths.output_dir={tmp_path}")
+    run(cfg(*common, "trainer.max_steps=3"))
+    assert sorted(epoch_rows(tmp_path)) == [0]
+    run(cfg(*common, f"ckpt_path={tmp_path / 'checkpoints/last.ckpt'}"))
+    assert sorted(epoch_rows(tmp_path)) == [0, 1]  # the epoch before the cut is still there
