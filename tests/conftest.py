@@ -8,6 +8,16 @@ tests that use them carry the ``jsbsim`` marker (``pytest -m "not jsbsim"`` runs
 from __future__ import annotations
 
 import os
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # pytest -n 2 (the README's command): the workers
+    # share the cores, so one thread each, set before numpy and torch are imported here
+    # (OMP_NUM_THREADS: also train.py's default and every subprocess a test starts); two-thread
+    # jobs side by side run many times slower
+    os.environ["OMP_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -16,14 +26,6 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 
 from tests.synthetic import TINY_COUNTS, TINY_EPISODE_S, write_tiny_dataset
-
-if os.environ.get("PYTEST_XDIST_WORKER"):  # pytest -n 2 (the README's command): the workers
-    # share the cores, so one thread each (OMP_NUM_THREADS: train.py's default and every
-    # subprocess a test starts); two-thread jobs side by side run many times slower
-    import torch
-
-    os.environ["OMP_NUM_THREADS"] = "1"
-    torch.set_num_threads(1)
 
 CONF = str(Path(__file__).resolve().parents[1] / "conf")
 

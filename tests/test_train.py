@@ -222,6 +222,9 @@ def test_a_ddp_ranks_trace_names_the_user_error_it_raised() -> None:
                "\nRuntimeError: NCCL watchdog\n")
     assert user_error_in(chained) is None  # the final exception is not the user's
     assert user_error_in("Traceback ...\nRuntimeError: CUDA out of memory\n") is None
+    empty = ("Traceback (most recent call last):\n  File \"x.py\", line 1\n"
+             "ustar.errors.ConfigError\n")
+    assert str(user_error_in(empty)) == ""  # a user error with no message is still one
 
 
 @pytest.mark.parametrize(("n", "batch", "world"), [(37, 8, 2), (37, 8, 4), (17, 6, 3),
@@ -445,6 +448,7 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     ("+trainer.max_epochs=99", "the stage schedule sets the epochs"),
     ("trainer.check_val_every_n_epoch=0", r"check_val_every_n_epoch=0: not an integer >= 1"),
     ("trainer.check_val_every_n_epoch=1.5", r"check_val_every_n_epoch=1.5: not an integer"),
+    ("trainer.check_val_every_n_epoch=null", r"val_check_interval.*\(it is None\)"),
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
     ("schedule.stages.0.epochs=0", "must be >= 1"),
@@ -468,6 +472,10 @@ def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
     folders = sorted(p.parent.name for p in tmp_path.glob("multirun/*/*/metrics.json"))
     assert folders == [f"data.generator=from_manifest,eval=False,experiment=E1,seed={seed},"
                        "trainer.enable_progress_bar=False" for seed in (1, 2)]
+
+
+def test_validation_by_steps_only_is_accepted(cfg) -> None:
+    validate(cfg("trainer.check_val_every_n_epoch=null", "+trainer.val_check_interval=2"))
 
 
 def test_compile_is_accepted_for_a_variant_with_the_prior(cfg) -> None:
@@ -496,11 +504,31 @@ def epoch_rows(run_dir: Path) -> dict[int, float]:
                 if r.get("time/epoch_s")}
 
 
-def test_a_run_resumed_into_its_own_folder_keeps_its_csv_rows(cfg, tmp_path: Path) -> None:
-    # Lightning's CSVLogger deletes an existing metrics.csv; logger=csv appends to it
+def csv_rows(run_dir: Path) -> list[dict[str, str]]:
+    import csv
+
+    with (run_dir / "csv" / "metrics.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_run_resumed_into_its_own_folder_continues_its_csv_log(cfg, tmp_path: Path) -> None:
+    # Lightning's CSVLogger deletes an existing metrics.csv; logger=csv keeps the rows before
+    # the checkpoint and drops what came after it (here: the cut run's final scores)
     common = ("experiment=E2", "logger=csv", "data.batch_size=8",
-              "budget.limit_train_batches=3", f"paths.output_dir={tmp_path}")
+              "budget.limit_train_batches=3", "trainer.log_every_n_steps=1",
+              f"paths.output_dir={tmp_path}")
     run(cfg(*common, "trainer.max_steps=3"))
     assert sorted(epoch_rows(tmp_path)) == [0]
+    def losses(rows: list[dict[str, str]]) -> list[tuple[str, str, str]]:
+        return [(r["epoch"], r["step"], r["train/loss"]) for r in rows if r.get("train/loss")]
+
+    first = losses(csv_rows(tmp_path))
     run(cfg(*common, f"ckpt_path={tmp_path / 'checkpoints/last.ckpt'}"))
+    rows = csv_rows(tmp_path)
     assert sorted(epoch_rows(tmp_path)) == [0, 1]  # the epoch before the cut is still there
+    assert losses(rows)[:3] == first  # unchanged, and once
+    assert [int(r["step"]) for r in rows if r.get("train/loss")] == list(range(6))
+    assert sum(1 for r in rows if r.get("test/one_step_rmse")) == 2  # one final, one headline
+    # a new run in the same folder starts a new log, as Lightning's does
+    run(cfg(*common))
+    assert [int(r["step"]) for r in csv_rows(tmp_path) if r.get("train/loss")] == list(range(6))

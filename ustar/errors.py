@@ -39,7 +39,7 @@ def user_error_in(trace: str) -> UserError | None:
                    if lines[i] and not lines[i][0].isspace()), None) if starts else None
     if header is None:
         return None
-    name, sep, message = lines[header].partition(": ")
-    if not (sep and name in names):
+    name, _, message = lines[header].partition(": ")  # no ": " when the message is empty
+    if name not in names:
         return None
     return UserError("\n".join([message, *lines[header + 1:]]))

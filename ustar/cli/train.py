@@ -26,6 +26,7 @@ from omegaconf.errors import InterpolationResolutionError
 from torch.multiprocessing import ProcessRaisedException
 
 from ustar import runs
+from ustar.callbacks.csv_logger import ResumableCSVLogger
 from ustar.callbacks.progress import LeanProgressBar
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.cli.app import command, hydra_output_dir, quote_path_arguments, user_errors
@@ -296,10 +297,17 @@ def validate(cfg: DictConfig) -> Plan:
     """Check everything that would otherwise fail late; raises ConfigError with the fix."""
     check_integers(cfg)
     every = cfg.trainer.get("check_val_every_n_epoch")
-    if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
-        raise ConfigError(f"trainer.check_val_every_n_epoch={every}: not an integer >= 1 (or "
-                          "null: validate by trainer.val_check_interval only); pass e.g. "
-                          "trainer.check_val_every_n_epoch=1")
+    if every is None:  # Lightning then validates every val_check_interval steps only
+        steps = cfg.trainer.get("val_check_interval")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ConfigError("trainer.check_val_every_n_epoch=null validates every "
+                              "trainer.val_check_interval training steps, which must then be "
+                              f"an integer >= 1 (it is {steps}); pass "
+                              "+trainer.val_check_interval=N, or "
+                              "trainer.check_val_every_n_epoch=1")
+    elif isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ConfigError(f"trainer.check_val_every_n_epoch={every}: not an integer >= 1; "
+                          "pass e.g. trainer.check_val_every_n_epoch=1")
     for target in cfg.get("allow_targets") or []:  # the user's own classes, trusted by name
         allow_target(str(target))
     check_loggers(cfg)
@@ -541,6 +549,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             callbacks.append(LeanProgressBar(refresh_rate=every))
     trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
     loggers = make_loggers(cfg)
+    if plan.resume is not None:  # logger=csv continues the file from the checkpoint's step
+        keep_csv_rows(loggers, runs.read_checkpoint(plan.resume)["global_step"])
     trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=loggers or False)
 
     timing: dict[str, float] = {}
@@ -571,6 +581,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         devices = trainer_spec.get("devices")
         first = [devices[0]] if isinstance(devices, list | tuple) else 1  # a device it chose
         trainer = build({**trainer_spec, "devices": first, "strategy": "auto"}, logger=False)
+        keep_csv_rows(loggers, math.inf)  # rank 0 wrote this run's rows: keep them all
     # one-step scores of the final model on the whole val split (logged under val/, as during
     # training) and on the test split (test/: reported, never selected on)
     trainer.limit_val_batches = trainer.limit_test_batches
@@ -616,6 +627,13 @@ def check_loggers(cfg: DictConfig) -> None:
 def make_loggers(cfg: DictConfig) -> list[Any]:
     """The loggers of the ``logger`` group (conf/logger/; ``logger=null``: none)."""
     return [build(spec) for spec in (to_plain(cfg.get("logger")) or {}).values()]
+
+
+def keep_csv_rows(loggers: list[Any], before_step: float) -> None:
+    """A ``logger=csv`` writer made from now on keeps its file's rows before `before_step`."""
+    for logger in loggers:
+        if isinstance(logger, ResumableCSVLogger):
+            logger.keep_before_step = before_step
 
 
 def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) -> None:
