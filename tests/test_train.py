@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 from ustar.callbacks.stage_schedule import StageSchedule
 from ustar.cli.train import ConfigError, run, validate
@@ -180,8 +181,11 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
     single = torch.load(tmp_path / "one/checkpoints/last.ckpt", weights_only=True)
     shared = torch.load(tmp_path / "two/checkpoints/last.ckpt", weights_only=True)
     assert single["global_step"] == shared["global_step"] == 21  # 7 epochs x 3 batches
-    # rank 0 logged the epochs; this process's headline row did not delete them
+    # rank 0 logged the epochs and the module's hyperparameters; this process's headline row
+    # and run keys did not delete them
     assert sorted(epoch_rows(tmp_path / "two")) == list(range(7))
+    hparams = yaml.safe_load((tmp_path / "two/csv/hparams.yaml").read_text())
+    assert {"net", "horizon", "seed", "schedule.stages"} <= set(hparams)
     for k, v in single["state_dict"].items():
         torch.testing.assert_close(shared["state_dict"][k], v, rtol=1e-4, atol=1e-6)
     for key in ("val/one_step_rmse", "test/one_step_rmse", "test/one_step_nll"):
