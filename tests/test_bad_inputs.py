@@ -206,6 +206,15 @@ RUN_CASES: list[Case] = [
     Case("px4_failed_overwrite_keeps_old", (*PX4, "input={tmp}/in", "root={tmp}/out",
                                             "overwrite=true"),
          "no log gave an episode", unchanged=("{tmp}/out",), setup=earlier_conversion),
+    # configs Hydra cannot compose: one line from run_app, not Hydra's several with exit 1
+    Case("train_misspelt_key", (*TRAIN, "experimnet=E5"),
+         "Could not override 'experimnet'. To append to your config use +experimnet=E5 (Key "
+         "'experimnet' is not in struct)", unchanged=("{tmp}/logs",)),
+    Case("train_unknown_experiment", (*TRAIN, "experiment=E55"),
+         "Could not find 'experiment/E55'; Available options in 'experiment': E1, E2,",
+         unchanged=("{tmp}/logs",)),
+    Case("eval_override_it_cannot_parse", (*EVAL, "run={tmp}/nope", "subset=[test"),
+         "subset=[test: "),
 ]
 # -- end of RUN_CASES ----------------------------------------------------------------------
 
@@ -246,6 +255,25 @@ def test_bad_input_gives_one_line_and_harms_nothing(case: Case, tiny_root: Path,
         assert snapshot(path) == old, f"{path} changed"
 
 
+def test_a_config_hydra_cannot_compose_is_one_line_and_the_environment_is_restored(
+        capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ustar.cli.app import RAISES_FOR_US, full_trace_asked, run_app
+
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setattr(sys, "argv", ["verify.py", "root=x", "checksum=true"])
+    with pytest.raises(SystemExit) as stop:
+        run_app(lambda cfg: None, "verify")
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "error: Could not override 'checksum'. To append to your config use +checksum=true "
+        "(Key 'checksum' is not in struct)"]
+    assert "HYDRA_FULL_ERROR" not in os.environ and RAISES_FOR_US not in os.environ
+    seen = []
+    monkeypatch.setattr(sys, "argv", ["verify.py", "root=x"])
+    run_app(lambda cfg: seen.append((cfg.root, full_trace_asked())), "verify")
+    assert seen == [("x", False)]  # the task's own user errors stay one line
+
+
 def test_full_error_shows_the_trace(tmp_path: Path) -> None:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "1"}
     proc = subprocess.run([sys.executable, "eval.py", f"run={tmp_path / 'nope'}",
@@ -253,6 +281,9 @@ def test_full_error_shows_the_trace(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode != 0
     assert "Traceback" in proc.stderr and "RunError" in proc.stderr
+    proc = subprocess.run([sys.executable, "train.py", "experimnet=E5"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1 and "ConfigCompositionException" in proc.stderr
 
 
 # -- in process: the same checks without a subprocess each ---------------------------------

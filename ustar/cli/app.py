@@ -1,9 +1,11 @@
 """What every entry point shares: how a user's mistake and a Ctrl-C are reported.
 
-Every Hydra app runs its work inside `user_errors`: a `ustar.errors.UserError` (ConfigError,
-RunError, DatasetError, ConversionError, ...) prints as one line ``error: <message>`` on
-stderr and exits with status 2; Ctrl-C prints one line saying how the work resumes and exits
-with 130 (128 + SIGINT). ``HYDRA_FULL_ERROR=1`` lets both through, so Hydra prints the trace.
+Every Hydra app starts through `run_app` and runs its work inside `user_errors`: a
+`ustar.errors.UserError` (ConfigError, RunError, DatasetError, ConversionError, ...) prints
+as one line ``error: <message>`` on stderr and exits with status 2, as does a config Hydra
+cannot compose (a misspelt key, an unknown option, an override it cannot parse); Ctrl-C
+prints one line saying how the work resumes and exits with 130 (128 + SIGINT).
+``HYDRA_FULL_ERROR=1`` lets all of them through with their traces.
 """
 
 from __future__ import annotations
@@ -11,11 +13,16 @@ from __future__ import annotations
 import os
 import shutil
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.errors import ConfigCompositionException, OverrideParseException, SearchPathException
 
 from ustar.data.episodes import hydra_string
+from ustar.data.generate import CONF_DIR
 from ustar.errors import UserError
 
 #: Exit status for a user error (bad config, path or file).
@@ -24,6 +31,67 @@ USER_ERROR_STATUS = 2
 INTERRUPTED_STATUS = 130
 #: What Hydra writes into a job's folder before the app runs: its config copies and the log.
 HYDRA_DIR = ".hydra"
+#: Set beside ``HYDRA_FULL_ERROR=1`` when `run_app` set it (to receive Hydra's config errors),
+#: not the user (who then wants every trace); subprocesses inherit both.
+RAISES_FOR_US = "USTAR_HYDRA_RAISES"
+#: Hydra's errors for a config it cannot compose: the user's.
+HYDRA_CONFIG_ERRORS = (ConfigCompositionException, OverrideParseException, SearchPathException)
+
+
+def full_trace_asked() -> bool:
+    """Whether the user set ``HYDRA_FULL_ERROR=1``: every error then shows its trace."""
+    return os.environ.get("HYDRA_FULL_ERROR") == "1" and os.environ.get(RAISES_FOR_US) != "1"
+
+
+def run_app(task: Callable[[Any], Any], config_name: str) -> Any:
+    """Run `task` as the Hydra app of ``conf/<config_name>.yaml``; its value is returned.
+
+    Hydra reports a config it cannot compose (``foo=1``, ``experiment=E55``, ``seed=[1``) in
+    several lines and exits 1, unless ``HYDRA_FULL_ERROR=1``, when it raises. This sets that
+    (marked by `RAISES_FOR_US`) to report such an error as one line with exit status 2; any
+    other error then shows its whole trace.
+    """
+    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
+    if full_trace_asked():
+        return app(task)()
+    before = {k: os.environ.get(k) for k in ("HYDRA_FULL_ERROR", RAISES_FOR_US)}
+    os.environ.update({"HYDRA_FULL_ERROR": "1", RAISES_FOR_US: "1"})
+    try:
+        return app(task)()
+    except HYDRA_CONFIG_ERRORS as err:
+        print(f"error: {hydra_error_line(err)}", file=sys.stderr)
+        sys.exit(USER_ERROR_STATUS)
+    finally:
+        for key, value in before.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def hydra_error_line(err: Exception) -> str:
+    """One line from Hydra's several: the message, the options it lists, the cause's first line."""
+    text = str(err).split("Config search path:")[0]  # the search path is Hydra's internals
+    parts: list[str] = []
+    options: list[str] = []
+    for line in text.splitlines():
+        if line.startswith("\t"):  # Hydra lists a group's options one per indented line
+            options.append(line.strip())
+            continue
+        if options:
+            parts[-1] += " " + ", ".join(options)
+            options = []
+        if line.strip():
+            parts.append(line.strip())
+    if options:
+        parts[-1] += " " + ", ".join(options)
+    message = parts[0] if parts else type(err).__name__
+    for before, part in zip(parts, parts[1:]):  # a sentence goes on; a new line is a new clause
+        message += (" " if before.endswith((".", ":")) else "; ") + part
+    if isinstance(err, OverrideParseException):
+        message = f"{err.override}: {message}"
+    cause = str(err.__cause__ or "").strip().splitlines()
+    return f"{message} ({cause[0]})" if cause else message
 
 
 def command() -> str:
@@ -86,7 +154,7 @@ def user_errors(resumes: str, also: tuple[type[Exception], ...] = (),
         discard: the job's folder, removed on a user error if Hydra alone wrote into it
             (`discard_if_untouched`).
     """
-    full_trace = os.environ.get("HYDRA_FULL_ERROR") == "1"
+    full_trace = full_trace_asked()
     try:
         yield
     except (UserError, *also) as err:

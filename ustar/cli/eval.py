@@ -7,12 +7,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig
 
-from ustar.cli.app import quote_path_arguments, user_errors
+from ustar.cli.app import quote_path_arguments, run_app, user_errors
 from ustar.data.episodes import MANIFEST
-from ustar.data.generate import CONF_DIR
 from ustar.errors import ConfigError
 from ustar.utils.build import allow_target, to_plain
 
@@ -93,5 +91,4 @@ def evaluate(cfg: DictConfig) -> None:
 def main() -> Any:
     """``python eval.py`` and ``ustar-eval`` (conf/eval.yaml)."""
     sys.argv = quote_path_arguments(sys.argv, PATH_ARGUMENTS)
-    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
-    return app(evaluate)()
+    return run_app(evaluate, "eval")

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from ustar.channels import CONTROL_DIM, STATE_DIM, WIND_DIM
-from ustar.cli.app import user_errors
-from ustar.data.generate import CONF_DIR
+from ustar.cli.app import run_app, user_errors
 from ustar.export import ExportError, check_format, export_run, read_metadata
 
 
@@ -32,10 +30,14 @@ def summary(path: Path, fmt: str) -> str:
             f"{WIND_DIM}); outputs {', '.join(meta['outputs'])} (B, {STATE_DIM})")
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="export")
-def main(cfg: DictConfig) -> None:
+def export_app(cfg: DictConfig) -> None:
     """Hydra entry point: export, then print the file and what it holds."""
     with user_errors("rerun the same command (the file is written atomically)"):
         out = export(cfg)
         print(f"exported: {out.resolve()}")
         print(f"  {summary(out, str(cfg.format))}")
+
+
+def main() -> None:
+    """``python -m ustar.export`` and ``ustar-export`` (conf/export.yaml)."""
+    run_app(export_app, "export")

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
-from ustar.cli.app import user_errors
-from ustar.data.generate import CONF_DIR, generate_dataset, summary, to_spec
+from ustar.cli.app import run_app, user_errors
+from ustar.data.generate import generate_dataset, summary, to_spec
 from ustar.data.generation import GenerationError
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="generate")
-def main(cfg: DictConfig) -> None:
+def generate_app(cfg: DictConfig) -> None:
     """Hydra entry point: generate, then print the folder and one line per subset."""
     # the generator's ValueErrors name a config key and its allowed range
     with user_errors("rerun the same command: finished episodes are kept",
@@ -23,3 +21,8 @@ def main(cfg: DictConfig) -> None:
     print(f"dataset: {Path(root).resolve()}")
     for line in summary(root):
         print(f"  {line}")
+
+
+def main() -> None:
+    """``python -m ustar.data.generate`` and ``ustar-generate`` (conf/generate.yaml)."""
+    run_app(generate_app, "generate")

@@ -5,11 +5,9 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig
 
-from ustar.cli.app import user_errors
-from ustar.data.generate import CONF_DIR
+from ustar.cli.app import run_app, user_errors
 from ustar.data.px4.convert import ConversionError, convert_dataset
 from ustar.utils.build import to_plain
 
@@ -21,8 +19,7 @@ def arguments(cfg: DictConfig) -> dict[str, Any]:
     return {"inputs": inputs, "root": root, "settings": settings, "overwrite": bool(overwrite)}
 
 
-@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="px4")
-def main(cfg: DictConfig) -> None:
+def px4_app(cfg: DictConfig) -> None:
     """Convert and print one line per log; exit 2 for bad arguments or when no log gave an episode.
 
     When no log gave an episode, `root` is left as it was.
@@ -41,3 +38,8 @@ def main(cfg: DictConfig) -> None:
             raise ConversionError(f"no log gave an episode (reasons above); nothing written, "
                                   f"{cfg.root} is as it was")
     print(f"{len(manifest['episodes'])} episodes written to {cfg.root}")
+
+
+def main() -> None:
+    """``python -m ustar.data.px4`` and ``ustar-px4`` (conf/px4.yaml)."""
+    run_app(px4_app, "px4")

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import hydra
 import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
@@ -29,7 +28,13 @@ from ustar import runs
 from ustar.callbacks.csv_logger import ResumableCSVLogger
 from ustar.callbacks.progress import LeanProgressBar
 from ustar.callbacks.stage_schedule import StageSchedule
-from ustar.cli.app import command, hydra_output_dir, quote_path_arguments, user_errors
+from ustar.cli.app import (
+    command,
+    hydra_output_dir,
+    quote_path_arguments,
+    run_app,
+    user_errors,
+)
 from ustar.data.datamodule import FlightDataModule, on_device_problem
 from ustar.data.episodes import (
     atomic_write_json,
@@ -37,7 +42,6 @@ from ustar.data.episodes import (
     is_from_manifest,
     resolve_generator,
 )
-from ustar.data.generate import CONF_DIR
 from ustar.data.own import check_source, split_folder
 from ustar.errors import ConfigError, user_error_in
 from ustar.lit.dynamics import DynamicsModule
@@ -681,5 +685,4 @@ def train(cfg: DictConfig) -> float:
 def main() -> Any:
     """``python train.py`` and ``ustar-train`` (conf/train.yaml)."""
     sys.argv = quote_path_arguments(sys.argv, PATH_ARGUMENTS)
-    app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
-    return app(train)()
+    return run_app(train, "train")
