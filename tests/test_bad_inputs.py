@@ -210,6 +210,7 @@ RUN_CASES: list[Case] = [
     Case("train_misspelt_key", (*TRAIN, "experimnet=E5"),
          "Could not override 'experimnet'. To append to your config use +experimnet=E5 (Key "
          "'experimnet' is not in struct)", unchanged=("{tmp}/logs",)),
+    Case("train_without_an_experiment", TRAIN, "no variant chosen", unchanged=("{tmp}/logs",)),
     Case("train_unknown_experiment", (*TRAIN, "experiment=E55"),
          "Could not find 'experiment/E55'; Available options in 'experiment': E1, E2,",
          unchanged=("{tmp}/logs",)),
@@ -257,7 +258,9 @@ def test_bad_input_gives_one_line_and_harms_nothing(case: Case, tiny_root: Path,
 
 def test_a_config_hydra_cannot_compose_is_one_line_and_the_environment_is_restored(
         capsys, monkeypatch: pytest.MonkeyPatch) -> None:
-    from ustar.cli.app import RAISES_FOR_US, full_trace_asked, run_app
+    from hydra.errors import ConfigCompositionException
+
+    from ustar.cli.app import full_trace_asked, hydra_error_line, run_app
 
     monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
     monkeypatch.setattr(sys, "argv", ["verify.py", "root=x", "checksum=true"])
@@ -267,11 +270,14 @@ def test_a_config_hydra_cannot_compose_is_one_line_and_the_environment_is_restor
     assert capsys.readouterr().err.splitlines() == [
         "error: Could not override 'checksum'. To append to your config use +checksum=true "
         "(Key 'checksum' is not in struct)"]
-    assert "HYDRA_FULL_ERROR" not in os.environ and RAISES_FOR_US not in os.environ
+    assert "HYDRA_FULL_ERROR" not in os.environ
     seen = []
     monkeypatch.setattr(sys, "argv", ["verify.py", "root=x"])
     run_app(lambda cfg: seen.append((cfg.root, full_trace_asked())), "verify")
-    assert seen == [("x", False)]  # the task's own user errors stay one line
+    assert seen == [("x", False)]  # the task runs in the user's environment
+    assert "HYDRA_FULL_ERROR" not in os.environ
+    assert hydra_error_line(ConfigCompositionException("\tE1\n\tE2")) == "E1, E2"
+    assert hydra_error_line(ConfigCompositionException("")) == "ConfigCompositionException"
 
 
 def test_full_error_shows_the_trace(tmp_path: Path) -> None:

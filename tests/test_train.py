@@ -184,6 +184,7 @@ def test_ddp_on_two_cpu_processes_equals_one_process_and_resumes(cfg, tmp_path: 
     # rank 0 logged the epochs and the module's hyperparameters; this process's headline row
     # and run keys did not delete them
     assert sorted(epoch_rows(tmp_path / "two")) == list(range(7))
+    assert any(k.startswith("lr-") and r[k] for r in csv_rows(tmp_path / "two") for k in r)
     hparams = yaml.safe_load((tmp_path / "two/csv/hparams.yaml").read_text())
     assert {"net", "horizon", "seed", "schedule.stages"} <= set(hparams)
     for k, v in single["state_dict"].items():
@@ -452,6 +453,7 @@ def test_e9_fine_tunes_e5_and_refuses_anything_else(cfg, tmp_path: Path) -> None
     ("+trainer.max_epochs=99", "the stage schedule sets the epochs"),
     ("trainer.check_val_every_n_epoch=0", r"check_val_every_n_epoch=0: not an integer >= 1"),
     ("trainer.check_val_every_n_epoch=1.5", r"check_val_every_n_epoch=1.5: not an integer"),
+    ("model.net.encoder=null", "no variant chosen.*experiment=E1 ... E9"),
     ("trainer.check_val_every_n_epoch=null", r"val_check_interval.*\(it is None\)"),
     ("schedule.stages.1.horizon=500", "exceeds|needs"),
     ("schedule.stages.0.train=[wings]", "unknown parameter group"),
@@ -479,7 +481,8 @@ def test_two_job_multirun_writes_two_folders(tiny_root, tmp_path: Path) -> None:
 
 
 def test_validation_by_steps_only_is_accepted(cfg) -> None:
-    validate(cfg("trainer.check_val_every_n_epoch=null", "+trainer.val_check_interval=2"))
+    validate(cfg("experiment=E2", "trainer.check_val_every_n_epoch=null",
+                 "+trainer.val_check_interval=2"))
 
 
 def test_compile_is_accepted_for_a_variant_with_the_prior(cfg) -> None:
@@ -533,6 +536,8 @@ def test_a_run_resumed_into_its_own_folder_continues_its_csv_log(cfg, tmp_path: 
     assert losses(rows)[:3] == first  # unchanged, and once
     assert [int(r["step"]) for r in rows if r.get("train/loss")] == list(range(6))
     assert sum(1 for r in rows if r.get("test/one_step_rmse")) == 2  # one final, one headline
+    lr_steps = sorted({int(r["step"]) for r in rows for k in r if k.startswith("lr-") and r[k]})
+    assert lr_steps[0] == 0  # LearningRateMonitor's rows (no epoch column) are kept too
     # a new run in the same folder starts a new log, as Lightning's does
     run(cfg(*common))
     assert [int(r["step"]) for r in csv_rows(tmp_path) if r.get("train/loss")] == list(range(6))

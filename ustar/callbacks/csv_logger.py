@@ -7,11 +7,12 @@ cut are in the file, and a DDP run, whose training rows the spawned rank 0 wrote
 launching process logs the headline results. Both would lose every training row.
 
 `ResumableCSVLogger.keep_before_step` says what a new writer keeps (train.py sets it):
-None, a new run, starts a new file as Lightning does; N keeps the rows of training epochs
-logged before step N (the resumed checkpoint's ``global_step``: Lightning logs a step's row
-at the number of steps before it) and drops the rest, i.e. the steps after the checkpoint
-that the resumed run repeats, and a finished run's final scores and headline row. New rows
-are appended; a new key rewrites the file with the wider header, the rows kept.
+None, a new run, starts a new file as Lightning does; N keeps the rows logged before step N
+(the resumed checkpoint's ``global_step``: Lightning logs a step's row at the number of steps
+before it, and an epoch's end at its last step) and drops the rest: the steps after the
+checkpoint that the resumed run repeats, and a finished run's final scores and headline row
+(logged at its last step, `ustar.cli.train.log_results`). New rows are appended; a new key
+rewrites the file with the wider header, the rows kept.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ class _ResumableWriter(ExperimentWriter):
         with path.open(newline="") as f:
             reader = csv.DictReader(f)
             header = list(reader.fieldnames or [])
-            rows = [r for r in reader if r.get("epoch") and int(r["step"]) < keep]
+            rows = [r for r in reader if int(r["step"]) < keep]
         partial = path.with_name(path.name + ".partial")
         with partial.open("w", newline="") as f:  # atomic: a crash here leaves the old file
             writer = csv.DictWriter(f, fieldnames=header)

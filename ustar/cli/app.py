@@ -10,6 +10,7 @@ prints one line saying how the work resumes and exits with 130 (128 + SIGINT).
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import sys
@@ -31,16 +32,14 @@ USER_ERROR_STATUS = 2
 INTERRUPTED_STATUS = 130
 #: What Hydra writes into a job's folder before the app runs: its config copies and the log.
 HYDRA_DIR = ".hydra"
-#: Set beside ``HYDRA_FULL_ERROR=1`` when `run_app` set it (to receive Hydra's config errors),
-#: not the user (who then wants every trace); subprocesses inherit both.
-RAISES_FOR_US = "USTAR_HYDRA_RAISES"
 #: Hydra's errors for a config it cannot compose: the user's.
 HYDRA_CONFIG_ERRORS = (ConfigCompositionException, OverrideParseException, SearchPathException)
+FULL_ERROR = "HYDRA_FULL_ERROR"
 
 
 def full_trace_asked() -> bool:
     """Whether the user set ``HYDRA_FULL_ERROR=1``: every error then shows its trace."""
-    return os.environ.get("HYDRA_FULL_ERROR") == "1" and os.environ.get(RAISES_FOR_US) != "1"
+    return os.environ.get(FULL_ERROR) == "1"
 
 
 def run_app(task: Callable[[Any], Any], config_name: str) -> Any:
@@ -48,25 +47,44 @@ def run_app(task: Callable[[Any], Any], config_name: str) -> Any:
 
     Hydra reports a config it cannot compose (``foo=1``, ``experiment=E55``, ``seed=[1``) in
     several lines and exits 1, unless ``HYDRA_FULL_ERROR=1``, when it raises. This sets that
-    (marked by `RAISES_FOR_US`) to report such an error as one line with exit status 2; any
-    other error then shows its whole trace.
+    while Hydra composes, to report such an error as one line with exit status 2, and puts
+    the user's value back while `task` runs: its errors, and the processes it starts, see the
+    environment the user set (a task's error that is not a user error gets Hydra's report).
     """
     app = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name=config_name)
     if full_trace_asked():
         return app(task)()
-    before = {k: os.environ.get(k) for k in ("HYDRA_FULL_ERROR", RAISES_FOR_US)}
-    os.environ.update({"HYDRA_FULL_ERROR": "1", RAISES_FOR_US: "1"})
+    users = os.environ.get(FULL_ERROR)
+
+    def set_users_value(value: str | None) -> None:
+        if value is None:
+            os.environ.pop(FULL_ERROR, None)
+        else:
+            os.environ[FULL_ERROR] = value
+
+    @functools.wraps(task)  # Hydra names the job after the task's module
+    def as_the_user_set_it(cfg: Any) -> Any:
+        set_users_value(users)
+        result = task(cfg)
+        os.environ[FULL_ERROR] = "1"  # a multirun composes its next job after this one
+        return result
+
+    os.environ[FULL_ERROR] = "1"
     try:
-        return app(task)()
+        return app(as_the_user_set_it)()
     except HYDRA_CONFIG_ERRORS as err:
         print(f"error: {hydra_error_line(err)}", file=sys.stderr)
         sys.exit(USER_ERROR_STATUS)
     finally:
-        for key, value in before.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
+        set_users_value(users)
+
+
+def add_options(parts: list[str], options: list[str]) -> None:
+    """Hydra's listed options, as a comma list after the line that names them."""
+    if options and parts:
+        parts[-1] += " " + ", ".join(options)
+    elif options:
+        parts.append(", ".join(options))
 
 
 def hydra_error_line(err: Exception) -> str:
@@ -79,12 +97,11 @@ def hydra_error_line(err: Exception) -> str:
             options.append(line.strip())
             continue
         if options:
-            parts[-1] += " " + ", ".join(options)
+            add_options(parts, options)
             options = []
         if line.strip():
             parts.append(line.strip())
-    if options:
-        parts[-1] += " " + ", ".join(options)
+    add_options(parts, options)
     message = parts[0] if parts else type(err).__name__
     for before, part in zip(parts, parts[1:]):  # a sentence goes on; a new line is a new clause
         message += (" " if before.endswith((".", ":")) else "; ") + part

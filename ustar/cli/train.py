@@ -323,6 +323,11 @@ def validate(cfg: DictConfig) -> Plan:
     from ustar.data.inputs import input_modes  # an unknown data.inputs mode, before any work
 
     input_modes(to_plain(cfg.data.get("inputs")))
+    net = cfg.model.net
+    if net.get("physics") is None and net.get("encoder") is None:  # conf/train.yaml alone
+        raise ConfigError("no variant chosen: the model has neither a physics prior nor an "
+                          "encoder; pass experiment=E1 ... E9 (conf/experiment/, e.g. "
+                          "experiment=E5)")
     encoder = cfg.model.net.get("encoder")
     target = None if encoder is None else str(encoder.get("_target_"))
     users_own = target is not None and not target.startswith("ustar.") and is_allowed(target)
@@ -576,8 +581,10 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         trainer.strategy.connect(module)
         trainer.save_checkpoint(out / runs.LAST_CHECKPOINT, weights_only=True)
     metrics: dict[str, Any] = {}
+    steps = trainer.global_step  # the training steps taken, where the headline is logged
     if trainer.world_size > 1:  # DDP trained in spawned processes: score their final model
         final = runs.read_checkpoint(out / runs.LAST_CHECKPOINT)  # here, in this one process
+        steps = int(final["global_step"])
         module = build(cfg.model)  # a fresh module: the spawn left this one's state behind
         module.load_state_dict(final["state_dict"])
         if schedule is not None:  # the last stage's settings, as one process ends with them
@@ -609,7 +616,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
                                  progress=bool(cfg.trainer.get("enable_progress_bar", True)))
         metrics.update(evaluated)  # the protocol's values (every window) win
         atomic_write_json(out / runs.METRICS_FILE, metrics)
-    log_results(loggers, cfg, metrics)
+    log_results(loggers, cfg, metrics, steps)
     return metrics
 
 
@@ -640,12 +647,14 @@ def keep_csv_rows(loggers: list[Any], before_step: float) -> None:
             logger.keep_before_step = before_step
 
 
-def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) -> None:
+def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any],
+                step: int) -> None:
     """Record the run's hyperparameters with its headline results in every logger; log a summary.
 
     The hyperparameters (``hparams_keys``) and headline results (``hparams_metrics``) go to
-    every logger, so runs compare side by side (TensorBoard's HPARAMS view); a summary of those
-    results is logged.
+    every logger, so runs compare side by side (TensorBoard's HPARAMS view), the results at
+    `step`, the training steps taken (a run resumed from before them drops them from its CSV
+    log with the other rows after its checkpoint); a summary of those results is logged.
     """
     params = {key: to_plain(OmegaConf.select(cfg, key)) for key in cfg.hparams_keys}
     headline = {k: float(metrics[k]) for k in cfg.hparams_metrics
@@ -655,7 +664,7 @@ def log_results(loggers: list[Any], cfg: DictConfig, metrics: dict[str, Any]) ->
             logger.log_hyperparams(params, metrics=headline)
         else:
             logger.log_hyperparams(params)
-            logger.log_metrics(headline, step=0)
+            logger.log_metrics(headline, step=step)
         logger.save()
     log.info("%s seed %s finished: %s", cfg.name, cfg.seed,
              ", ".join(f"{k} {v:.4g}" for k, v in headline.items()) or "no headline metrics")
