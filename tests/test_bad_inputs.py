@@ -211,6 +211,9 @@ RUN_CASES: list[Case] = [
          "Could not override 'experimnet'. To append to your config use +experimnet=E5 (Key "
          "'experimnet' is not in struct)", unchanged=("{tmp}/logs",)),
     Case("train_without_an_experiment", TRAIN, "no variant chosen", unchanged=("{tmp}/logs",)),
+    Case("train_interpolation_that_does_not_resolve", (*TRAIN, "experiment=E1", "seed=${{nope}}"),
+         "error: seed: Interpolation key 'nope' not found (a ${{...}} in that value",
+         unchanged=("{tmp}/logs",)),
     Case("train_unknown_experiment", (*TRAIN, "experiment=E55"),
          "Could not find 'experiment/E55'; Available options in 'experiment': E1, E2,",
          unchanged=("{tmp}/logs",)),

@@ -21,6 +21,7 @@ from typing import Any
 
 import hydra
 from hydra.errors import ConfigCompositionException, OverrideParseException, SearchPathException
+from omegaconf.errors import InterpolationResolutionError
 
 from ustar.data.episodes import hydra_string
 from ustar.data.generate import CONF_DIR
@@ -174,11 +175,15 @@ def user_errors(resumes: str, also: tuple[type[Exception], ...] = (),
     full_trace = full_trace_asked()
     try:
         yield
-    except (UserError, *also) as err:
+    except (UserError, InterpolationResolutionError, *also) as err:
         if discard is not None:
             discard_if_untouched(discard)
         if full_trace:
             raise
+        if isinstance(err, InterpolationResolutionError):  # read lazily, after composition
+            what = str(err.msg).strip().splitlines()[0] if str(err.msg).strip() else "unresolved"
+            err = UserError(f"{err.full_key}: {what} (a ${{...}} in that value, from an "
+                            "override or the config, does not resolve)")
         print(f"error: {err}", file=sys.stderr)
         sys.exit(USER_ERROR_STATUS)
     except KeyboardInterrupt:
