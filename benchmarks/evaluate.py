@@ -84,8 +84,8 @@ def main() -> None:
     wind = torch.from_numpy(np.stack([e.wind for e in episodes])).float().to(device)
     net = cpu_net.to(device)
     with torch.no_grad():
-        one = median_ms(synced(device, lambda: net(states, controls[:, :H], wind[:, :H])))
-        per_step = median_ms(synced(device, lambda: rollout(net, states, controls, wind,
+        one = median_ms(synced_call(device, lambda: net(states, controls[:, :H], wind[:, :H])))
+        per_step = median_ms(synced_call(device, lambda: rollout(net, states, controls, wind,
                                                             args.steps)),
                              repeats=5, warmup=1) / args.steps
         encoders = encoder_paths(net, states, controls, wind, args.steps)
@@ -114,7 +114,7 @@ def main() -> None:
               f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
 
 
-def synced(device: torch.device, fn):
+def synced_call(device: torch.device, fn):
     """`fn`, returning once `device` has finished it (for wall-clock timing)."""
     def call():
         out = fn()

@@ -38,11 +38,13 @@ times those real epochs, the Lightning loop and its callbacks included, and take
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import resource
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import bench_timing  # benchmarks/ is the script's folder: on the path
 import lightning as L
@@ -108,8 +110,15 @@ def make_module(experiment: str, dm: FlightDataModule, horizon: int) -> Dynamics
     return module.to(DEVICE)
 
 
-def plain_loop(module: DynamicsModule, batches: list, clip: float) -> float:
+@functools.cache
+def trainer_preset() -> Any:
+    """conf/trainer/default.yaml as train.py composes it: gradient clipping, log interval."""
+    return compose_experiment("E2").trainer
+
+
+def plain_loop(module: DynamicsModule, batches: list) -> float:
     """The same optimisation step without Lightning (`DynamicsModule.loss_terms`); seconds."""
+    clip = float(trainer_preset().gradient_clip_val)
     opt = module.configure_optimizers()
     start = synced()
     for batch in loader_of(batches):
@@ -151,15 +160,16 @@ class EpochTimer(L.Callback):
         self.seconds = synced() - self.start
 
 
-def lightning_loop(module: DynamicsModule, batches: list, clip: float, lean: bool = False
+def lightning_loop(module: DynamicsModule, batches: list, read_every: int = 1
                    ) -> tuple[float, float]:
     """Returns (seconds of the training epoch, seconds of the whole fit call).
 
-    `lean`: the lean step (``lean_step=true``), reading back every 10 steps (the trainer
-    preset's ``log_every_n_steps``).
+    `read_every` > 1: the lean step (``lean_step=true``), reading back every that many steps
+    (train.py uses the trainer preset's ``log_every_n_steps``).
     """
     timer = EpochTimer()
-    module.read_every = 10 if lean else 1
+    clip = float(trainer_preset().gradient_clip_val)
+    module.read_every = read_every
     gpu = DEVICE.type == "cuda"
     trainer = L.Trainer(max_epochs=1, accelerator="gpu" if gpu else "cpu",
                         devices=[DEVICE.index or 0] if gpu else 1, logger=False,
@@ -187,8 +197,8 @@ def horizon_table(dm: FlightDataModule, batches: list, horizons: list[int], step
             torch.manual_seed(0)
             module = make_module(experiment, dm, horizon)
             if warm:
-                plain_loop(module, batches[:warm], 1.0)
-            out[horizon][experiment] = plain_loop(module, batches[warm:warm + n], 1.0) / n
+                plain_loop(module, batches[:warm])
+            out[horizon][experiment] = plain_loop(module, batches[warm:warm + n]) / n
         r = out[horizon]
         print(f"  horizon {horizon:4d}: E5 {1e3 * r['E5']:9.1f} ms/step, E5s "
               f"{1e3 * r['E5s']:9.1f} ms/step, E5s/E5 {r['E5s'] / r['E5']:.3f}", flush=True)
@@ -233,8 +243,8 @@ def full_estimate(experiment: str, dm: FlightDataModule, batches: list, steps: i
         torch.manual_seed(0)
         module = make_module(experiment, dm, 1)
         schedule.apply(module, sum(schedule.epochs[:i]))
-        plain_loop(module, batches[:1], 1.0)
-        step_s = plain_loop(module, batches[1:1 + steps], 1.0) / steps
+        plain_loop(module, batches[:1])
+        step_s = plain_loop(module, batches[1:1 + steps]) / steps
         val_s = validation_seconds(module, dm, 5)
         epoch_s = train_batches * step_s + val_batches * val_s
         total += schedule.epochs[i] * epoch_s
@@ -314,16 +324,16 @@ def main() -> None:
         return
     print(f"{'variant':8s} {'horizon':>7s} {'plain samp/s':>13s} {'lightning samp/s':>17s} "
           f"{'ratio':>6s} {'with set-up':>12s} {'s/epoch (full)':>15s} {'lean ratio':>11s}")
+    read_every = int(trainer_preset().log_every_n_steps)  # the lean step's read interval
     for experiment in ("E2", "E5"):
         for horizon in (1, 8):
             torch.manual_seed(0)
             # warm-up both paths once (allocator, threads), then time them back to back
-            plain_loop(make_module(experiment, dm, horizon), batches[:2], 1.0)
-            t_plain = plain_loop(make_module(experiment, dm, horizon), batches[2:], 1.0)
-            t_light, t_fit = lightning_loop(make_module(experiment, dm, horizon), batches[2:],
-                                            1.0)
-            t_lean, _ = lightning_loop(make_module(experiment, dm, horizon), batches[2:], 1.0,
-                                       lean=True)
+            plain_loop(make_module(experiment, dm, horizon), batches[:2])
+            t_plain = plain_loop(make_module(experiment, dm, horizon), batches[2:])
+            t_light, t_fit = lightning_loop(make_module(experiment, dm, horizon), batches[2:])
+            t_lean, _ = lightning_loop(make_module(experiment, dm, horizon), batches[2:],
+                                       read_every)
             n = args.steps * args.batch_size
             full_windows = full["subsets"]["train"]["count"] * (samples - dm.history - horizon + 1)
             epoch_s = t_light / args.steps * (full_windows / args.batch_size)

@@ -80,32 +80,22 @@ def run_app(task: Callable[[Any], Any], config_name: str) -> Any:
         set_users_value(users)
 
 
-def add_options(parts: list[str], options: list[str]) -> None:
-    """Hydra's listed options, as a comma list after the line that names them."""
-    if options and parts:
-        parts[-1] += " " + ", ".join(options)
-    elif options:
-        parts.append(", ".join(options))
-
-
 def hydra_error_line(err: Exception) -> str:
     """One line from Hydra's several: the message, the options it lists, the cause's first line."""
     text = str(err).split("Config search path:")[0]  # the search path is Hydra's internals
-    parts: list[str] = []
-    options: list[str] = []
+    message, listing = "", False
     for line in text.splitlines():
-        if line.startswith("\t"):  # Hydra lists a group's options one per indented line
-            options.append(line.strip())
+        item, option = line.strip(), line.startswith("\t")  # options: one per indented line
+        if not item:
             continue
-        if options:
-            add_options(parts, options)
-            options = []
-        if line.strip():
-            parts.append(line.strip())
-    add_options(parts, options)
-    message = parts[0] if parts else type(err).__name__
-    for before, part in zip(parts, parts[1:]):  # a sentence goes on; a new line is a new clause
-        message += (" " if before.endswith((".", ":")) else "; ") + part
+        if not message:
+            gap = ""
+        elif option:
+            gap = ", " if listing else " "
+        else:  # a sentence goes on; a new line is a new clause
+            gap = " " if message.endswith((".", ":")) else "; "
+        message, listing = message + gap + item, option
+    message = message or type(err).__name__
     if isinstance(err, OverrideParseException):
         message = f"{err.override}: {message}"
     cause = str(err.__cause__ or "").strip().splitlines()

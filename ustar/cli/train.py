@@ -209,12 +209,14 @@ class Plan:
             without a schedule).
         init: the checkpoint to start from (``init_from``), or None.
         resume: the checkpoint to resume (``ckpt_path``), or None.
+        resume_step: that checkpoint's ``global_step`` (None without one).
     """
 
     schedule: StageSchedule | None
     horizon: int
     init: Path | None
     resume: Path | None
+    resume_step: int | None
 
 
 #: Integer keys and their smallest allowed value, checked before the run folder is used.
@@ -233,21 +235,25 @@ def peak_rss_mb() -> float:
     return round(kb / 1024.0, 1)
 
 
+def is_int_at_least(value: Any, low: int) -> bool:
+    """Whether `value` is an integer (not a bool) >= `low`."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+
 def check_integers(cfg: DictConfig) -> None:
     """Every key of `INTEGER_KEYS` holds an integer in range (seeds up to `SEED_MAX`)."""
     for key, low in INTEGER_KEYS.items():
         value = OmegaConf.select(cfg, key)
         high = SEED_MAX if key == "seed" else None
-        if (isinstance(value, bool) or not isinstance(value, int) or value < low
-                or (high is not None and value > high)):
+        if not is_int_at_least(value, low) or (high is not None and value > high):
             allowed = f"{low}..{high}" if high is not None else f">= {low}"
             raise ConfigError(f"{key}={value}: not an integer {allowed}; "
                               f"pass e.g. {key}={max(low, 1)}")
 
 
-def check_resume_matches(resume: Path, cfg: DictConfig) -> None:
-    """The checkpoint to resume holds this config's network (not another variant's)."""
-    stored = runs.legacy_net(runs.read_checkpoint(resume).get("hyper_parameters", {}).get("net"))
+def check_resume_matches(state: dict[str, Any], resume: Path, cfg: DictConfig) -> None:
+    """The checkpoint `resume` (its contents: `state`) holds this config's network."""
+    stored = runs.legacy_net(state.get("hyper_parameters", {}).get("net"))
     wanted = to_plain(cfg.model.net)
     stored = stored if isinstance(stored, dict) else {}
     # a key the checkpoint predates (absent there) matches its null default here
@@ -303,13 +309,13 @@ def validate(cfg: DictConfig) -> Plan:
     every = cfg.trainer.get("check_val_every_n_epoch")
     if every is None:  # Lightning then validates every val_check_interval steps only
         steps = cfg.trainer.get("val_check_interval")
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        if not is_int_at_least(steps, 1):
             raise ConfigError("trainer.check_val_every_n_epoch=null validates every "
                               "trainer.val_check_interval training steps, which must then be "
                               f"an integer >= 1 (it is {steps}); pass "
                               "+trainer.val_check_interval=N, or "
                               "trainer.check_val_every_n_epoch=1")
-    elif isinstance(every, bool) or not isinstance(every, int) or every < 1:
+    elif not is_int_at_least(every, 1):
         raise ConfigError(f"trainer.check_val_every_n_epoch={every}: not an integer >= 1; "
                           "pass e.g. trainer.check_val_every_n_epoch=1")
     for target in cfg.get("allow_targets") or []:  # the user's own classes, trusted by name
@@ -362,7 +368,7 @@ def validate(cfg: DictConfig) -> Plan:
     if not (isinstance(lean, bool) or lean == "auto"):
         raise ConfigError(f"lean_step={lean}: use true, false or auto (auto: true on a GPU)")
     every = cfg.trainer.get("log_every_n_steps")
-    if is_lean(cfg) and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+    if is_lean(cfg) and not is_int_at_least(every, 1):
         raise ConfigError(f"trainer.log_every_n_steps={every}: a lean step (lean_step) reads "
                           "its non-finite check and shows its loss every that many steps; use "
                           "an integer >= 1, or lean_step=false")
@@ -422,9 +428,12 @@ def validate(cfg: DictConfig) -> Plan:
                           f"{gen.episode_s} s has {samples}; shorten the horizon or raise "
                           "data.generator.episode_s")
     resume = None if cfg.ckpt_path is None else checkpoint_file(cfg.ckpt_path, "ckpt_path")
+    resume_step = None
     if resume is not None:
-        check_resume_matches(resume, cfg)
-    return Plan(schedule, horizon, init, resume)
+        state = runs.read_checkpoint(resume)
+        check_resume_matches(state, resume, cfg)
+        resume_step = int(state["global_step"])
+    return Plan(schedule, horizon, init, resume, resume_step)
 
 
 @contextlib.contextmanager
@@ -558,8 +567,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
             callbacks.append(LeanProgressBar(refresh_rate=every))
     trainer_spec["max_epochs"] = schedule.total_epochs if schedule is not None else 0
     loggers = make_loggers(cfg)
-    if plan.resume is not None:  # logger=csv continues the file from the checkpoint's step
-        keep_csv_rows(loggers, runs.read_checkpoint(plan.resume)["global_step"])
+    if plan.resume_step is not None:  # logger=csv continues the file from the checkpoint
+        keep_csv_rows(loggers, plan.resume_step)
     trainer: L.Trainer = build(trainer_spec, callbacks=callbacks, logger=loggers or False)
 
     timing: dict[str, float] = {}

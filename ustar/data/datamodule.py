@@ -218,12 +218,10 @@ class FlightDataModule(L.LightningDataModule):
     def data_device(self) -> torch.device:
         """Where batches are gathered: the Trainer's device with `on_device`, else the CPU."""
         trainer = getattr(self, "trainer", None)
-        if trainer is None or self.on_device is False:
+        if (trainer is None or self.on_device is False
+                or (self.on_device == "auto" and self.num_workers > 0)):
             return torch.device("cpu")
-        device = trainer.strategy.root_device
-        if self.on_device == "auto" and self.num_workers > 0:
-            return torch.device("cpu")
-        return device
+        return trainer.strategy.root_device
 
     def _loader(self, data: WindowDataset, shuffle: torch.Generator | None = None
                 ) -> DataLoader:
