@@ -230,6 +230,11 @@ def test_a_ddp_ranks_trace_names_the_user_error_it_raised() -> None:
     empty = ("Traceback (most recent call last):\n  File \"x.py\", line 1\n"
              "ustar.errors.ConfigError\n")
     assert str(user_error_in(empty)) == ""  # a user error with no message is still one
+    # a message that itself holds a traceback line is still the user error's message
+    quoted = trace.rstrip() + "\nTraceback (most recent call last):\n  quoted from a log\n"
+    assert str(user_error_in(quoted)).endswith("quoted from a log")
+    # and a real chain after it is still followed to its final exception
+    assert user_error_in(quoted + chained[len(trace):]) is None
 
 
 @pytest.mark.parametrize(("n", "batch", "world"), [(37, 8, 2), (37, 8, 4), (17, 6, 3),

@@ -33,13 +33,37 @@ def user_error_in(trace: str) -> UserError | None:
         names.add(f"{cls.__module__}.{cls.__qualname__}")
         classes.extend(cls.__subclasses__())
     lines = trace.rstrip().splitlines()
-    starts = [i for i, line in enumerate(lines) if line.startswith("Traceback (most recent")]
-    # the final exception: the first unindented line after its traceback's frames
-    header = next((i for i in range(starts[-1] + 1, len(lines))
-                   if lines[i] and not lines[i][0].isspace()), None) if starts else None
+    header = _final_exception_line(lines)
     if header is None:
         return None
     name, _, message = lines[header].partition(": ")  # no ": " when the message is empty
     if name not in names:
         return None
     return UserError("\n".join([message, *lines[header + 1:]]))
+
+
+# the lines with which Python's traceback joins an exception to the one raised while handling it
+_CHAIN_LINES = ("The above exception was the direct cause of the following exception:",
+                "During handling of the above exception, another exception occurred:")
+_TRACEBACK = "Traceback (most recent call last):"
+
+
+def _final_exception_line(lines: list[str]) -> int | None:
+    """The index of the final exception's ``name: message`` line in a traceback's `lines`.
+
+    Read forward, one chained traceback at a time, so that a message which itself holds a
+    traceback line is not taken for the start of another: a traceback's exception line is
+    the first unindented line after its frames, and its message runs until a chain line
+    followed by a new traceback.
+    """
+    start = next((i for i, line in enumerate(lines) if line.startswith(_TRACEBACK)), None)
+    while start is not None:
+        header = next((i for i in range(start + 1, len(lines))
+                       if lines[i] and not lines[i][0].isspace()), None)
+        if header is None:
+            return None
+        start = next((i + 2 for i in range(header + 1, len(lines) - 2)
+                      if lines[i] in _CHAIN_LINES and lines[i + 2].startswith(_TRACEBACK)), None)
+        if start is None:
+            return header
+    return None
