@@ -69,6 +69,21 @@ def test_paired_bootstrap_uses_the_same_episodes() -> None:
         paired_bootstrap(a, b[:-1], "mean")
 
 
+def test_paired_bootstrap_drops_an_episode_either_side_lost() -> None:
+    # the variant diverged on the one hard episode: without pairing it would look better
+    reference = np.array([5.0] + [1.0] * 9)
+    variant = np.array([math.nan] + [1.0] * 9)
+    for kind in ("rms", "mean"):
+        d = paired_bootstrap(variant, reference, kind, resamples=300, seed=1)
+        assert (d.episodes, d.estimate, d.ci_low, d.ci_high) == (9, 0.0, 0.0, 0.0)
+    # across seeds too: an episode lost by one seed of the reference leaves both sides
+    seeds = np.array([[1.0, 2.0, 3.0], [1.0, math.nan, 3.0]])
+    d = paired_bootstrap(np.array([[2.0, 9.0, 4.0]] * 2), seeds, "mean", resamples=300)
+    assert d.episodes == 2 and d.estimate == pytest.approx(1.0)
+    nothing = paired_bootstrap(variant, np.full(10, math.nan), "mean")
+    assert nothing.episodes == 0 and math.isnan(nothing.estimate)
+
+
 def test_seeded_and_nan_episodes_left_out() -> None:
     assert np.array_equal(bootstrap_indices(10, 5, 4), bootstrap_indices(10, 5, 4))
     x = np.array([1.0, 2.0, math.nan, 4.0])

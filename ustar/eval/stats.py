@@ -281,11 +281,19 @@ def paired_bootstrap(values: Sequence[Sequence[float]] | np.ndarray,
     """Paired bootstrap of ``statistic(values) - statistic(reference)`` on the same resamples.
 
     The same resampled episodes for both (both (n,) or (seeds, n), episodes in the same order).
+    Only the episodes with a value in every seed of both are drawn (the summary's `episodes`):
+    an episode one side lost to a divergence (NaN) would otherwise count on the other side
+    only, and the difference would no longer be on the same episodes.
     """
     a, b = _as_seeds(values), _as_seeds(reference)
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"a paired bootstrap needs the same episodes, got {a.shape[1]} and "
                          f"{b.shape[1]}")
+    both = np.isfinite(a).all(axis=0) & np.isfinite(b).all(axis=0)
+    if not both.any():
+        return BootstrapSummary(0, math.nan, math.nan, math.nan, float(confidence),
+                                int(resamples))
+    a, b = a[:, both], b[:, both]
     idx = bootstrap_indices(a.shape[1], resamples, seed)
     est = float(_pooled(a, None, kind) - _pooled(b, None, kind))
     return _interval(est, _pooled(a, idx, kind) - _pooled(b, idx, kind), a.shape[1],
