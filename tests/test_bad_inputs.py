@@ -357,6 +357,11 @@ def test_checkpoint_targets_outside_the_allow_list_are_refused(
     with pytest.raises(b.TargetError, match="not a class"):  # inside ustar, but a function
         b.build({"_target_": "ustar.data.episodes.atomic_write_text", "path": str(dst),
                  "text": "x"})
+    # a name inside an allowed package that reaches a class defined elsewhere (review)
+    for reexported in ("ustar.api.np.memmap", "ustar.cli.train.logging.FileHandler",
+                       "torch.optim.optimizer.OrderedDict"):
+        with pytest.raises(b.TargetError, match="resolves to"):
+            b.build({"_target_": reexported, "filename": str(dst), "mode": "w"})
     assert not dst.exists()
     import torch
 
@@ -367,6 +372,12 @@ def test_checkpoint_targets_outside_the_allow_list_are_refused(
         b.build({"_target_": "collections.OrderedDict"})
     b.allow_target("collections.OrderedDict")  # the user's own class, registered by name
     assert b.build({"_target_": "collections.OrderedDict", "a": 1}) == {"a": 1}
+    import lightning
+
+    # an allowed class name that is not its definition's still builds
+    assert b.build({"_target_": "lightning.Trainer", "logger": False,
+                    "enable_checkpointing": False, "enable_progress_bar": False,
+                    "default_root_dir": str(tmp_path)}).__class__ is lightning.Trainer
 
 
 def test_load_run_reads_the_chosen_checkpoint_and_names_a_bad_one(e1_run: Path,
@@ -385,3 +396,29 @@ def test_load_run_reads_the_chosen_checkpoint_and_names_a_bad_one(e1_run: Path,
     best.unlink()
     with pytest.raises(RunError, match=r"has no checkpoints/best\.ckpt"):
         load_run(run, "best")
+
+
+def test_load_run_builds_only_a_predictor_from_a_checkpoint(e1_run: Path,
+                                                            tmp_path: Path) -> None:
+    import torch
+
+    from ustar.runs import RunError, load_run
+    from ustar.utils.build import TargetError
+
+    run = tmp_path / "run"
+    shutil.copytree(e1_run, run)
+    last = run / "checkpoints" / "last.ckpt"
+    stored = torch.load(last, weights_only=True)
+    victim = tmp_path / "victim"
+    victim.write_text("kept")
+    for net, error, match in [
+            ({"_target_": "ustar.cli.train.logging.FileHandler", "filename": str(victim),
+              "mode": "w"}, TargetError, "resolves to logging.FileHandler"),
+            ({"_target_": "ustar.data.datamodule.FlightDataModule"}, RunError,
+             "does not name a NextStatePredictor"),
+            ("not a spec", RunError, "does not name a NextStatePredictor")]:
+        torch.save({**stored, "hyper_parameters": {**stored["hyper_parameters"], "net": net}},
+                   last)
+        with pytest.raises(error, match=match):
+            load_run(run)
+    assert victim.read_text() == "kept"

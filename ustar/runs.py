@@ -178,6 +178,7 @@ def load_run(run_dir: PathLike, checkpoint: str = "last"
         raise RunError(f"checkpoint {ckpt} holds no hyper_parameters (the network spec); "
                        f"{hint}")
     hparams = {**hparams, "net": legacy_net(hparams.get("net"))}
+    _require_predictor_spec(hparams["net"], ckpt, hint)
     try:
         module = DynamicsModule(**hparams)
         module.load_state_dict(stored["state_dict"])
@@ -189,6 +190,25 @@ def load_run(run_dir: PathLike, checkpoint: str = "last"
     cfg = OmegaConf.load(config)
     assert isinstance(cfg, DictConfig)
     return cfg, module, ckpt
+
+
+def _require_predictor_spec(net: Any, ckpt: Path, hint: str) -> None:
+    """Refuse a checkpoint whose network spec builds anything but a `NextStatePredictor`.
+
+    Its targets are checked against the allow-list before anything is imported.
+    """
+    from hydra.utils import get_class
+
+    from ustar.models.predictor import NextStatePredictor
+    from ustar.utils.build import check_targets
+
+    target = net.get("_target_") if isinstance(net, dict) else None
+    if isinstance(target, str):
+        check_targets(net)
+        if issubclass(get_class(target), NextStatePredictor):
+            return
+    raise RunError(f"checkpoint {ckpt}: its network spec (hyper_parameters.net) does not "
+                   f"name a NextStatePredictor (_target_={target!r}); {hint}")
 
 
 def legacy_net(net: Any) -> Any:

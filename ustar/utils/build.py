@@ -77,10 +77,40 @@ def check_targets(spec: Any) -> None:
                 "it, register it first (ustar.utils.build.allow_target, or "
                 "allow_targets=[...] on eval.py; docs/reliability.md)")
         try:
-            get_class(target)  # imports inside the allowed packages only
+            cls = get_class(target)  # imports inside the allowed packages only
         except (ImportError, ValueError) as err:
             raise TargetError(f"_target_={target!r} is not a class that can be imported "
                               f"({err}); check the spelling in the config") from None
+        if not _defined_in_allowed(cls):
+            # a name inside an allowed package that reaches a class defined elsewhere
+            # (ustar.api.np.memmap is numpy.memmap): the prefix alone would let it through
+            raise TargetError(
+                f"refusing to build _target_={target!r}: it resolves to "
+                f"{_location(cls)}, which lies outside {ALLOWED_TARGETS}; name the class "
+                "where it is defined, and register that if you trust it "
+                "(ustar.utils.build.allow_target; docs/reliability.md)")
+
+
+def _location(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _defined_in_allowed(cls: type) -> bool:
+    """Whether `cls` itself is allowed: defined below an allowed package, or an allowed class.
+
+    An entry naming one class allows that class wherever it is defined
+    (``lightning.Trainer`` is ``lightning.pytorch.trainer.trainer.Trainer``).
+    """
+    if any(_location(cls).startswith(a) for a in ALLOWED_TARGETS if a.endswith(".")):
+        return True
+    for name in ALLOWED_TARGETS:
+        if not name.endswith("."):
+            try:
+                if get_class(name) is cls:
+                    return True
+            except (ImportError, ValueError):
+                continue
+    return False
 
 
 def to_plain(cfg: Any) -> Any:
