@@ -22,6 +22,7 @@ from ustar.data.episodes import Episode
 from ustar.eval.ensemble import EnsembleError, ensemble_members, evaluate_ensemble
 from ustar.eval.multistart import rollout_starts
 from ustar.eval.rollout_uncertainty import (
+    Moments,
     fit_rollout_calibration,
     interval_metrics,
     sampled_moments,
@@ -113,6 +114,24 @@ def test_sampled_intervals_of_a_known_stochastic_system_cover_at_the_nominal_rat
     width = out["toy/rollout_mpiw95@2s/velocity"]
     expected = 2 * 1.96 * 0.1 * math.sqrt(sum(0.9 ** (2 * k) for k in range(20)))
     assert width == pytest.approx(expected, rel=0.1)
+
+
+def test_a_start_with_one_particle_left_is_not_scored() -> None:
+    from ustar.eval.multistart import Start
+
+    rng = np.random.default_rng(0)
+    B, n, P = 40, 25, 32
+    x = rng.normal(size=(B, P, n, STATE_DIM))
+    x[0, 1:, 10:] = np.nan  # start 0: 31 of its 32 particles diverged from step 11 on
+    with np.errstate(invalid="ignore"), pytest.warns(RuntimeWarning):
+        center, std = np.nanmean(x, axis=1), np.nanstd(x, axis=1, ddof=1)  # as sampled_moments
+    m = Moments([Start(i, 50, n) for i in range(B)], center, std, np.zeros((B, n, STATE_DIM)),
+                np.zeros((B, n)))
+    out = interval_metrics("t/", m, 0.02, [0.5], 0.95, np.ones(STATE_DIM))
+    assert out["t/rollout_starts@0.5s"] == B - 1  # no sample std from one particle
+    for g in UNCERTAINTY_GROUPS:
+        assert math.isfinite(out[f"t/rollout_mpiw95@0.5s/{g}"])
+        assert math.isfinite(out[f"t/rollout_is95@0.5s/{g}"])
 
 
 def test_calibration_fitted_on_val_restores_coverage_of_a_too_narrow_model() -> None:

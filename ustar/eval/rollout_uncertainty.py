@@ -139,6 +139,16 @@ def sampled_moments(net: Predictor, episodes: Sequence[Episode], starts: list[St
     return out
 
 
+def _scorable(center: np.ndarray, std: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(B,) the starts whose interval exists at a step: finite center, spread and truth.
+
+    The spread is NaN where fewer than two of a start's particles are left (a sample std
+    needs two), so such a start is not scored rather than scored as a miss.
+    """
+    return (np.isfinite(center).all(axis=1) & np.isfinite(std).all(axis=1)
+            & np.isfinite(truth).all(axis=1))
+
+
 def _at(a: np.ndarray, n: int) -> np.ndarray:
     """The values at step n (1-based) of (B, steps, ...) arrays."""
     return a[:, n - 1]
@@ -174,7 +184,7 @@ def interval_metrics(p: str, m: Moments, dt: float, horizons_s: Sequence[float],
         if n > m.center.shape[1]:
             continue
         center, std, truth = _at(m.center, n), _at(m.std, n), _at(m.truth, n)
-        ok = np.isfinite(center).all(axis=1) & np.isfinite(truth).all(axis=1)
+        ok = _scorable(center, std, truth)
         half = z * std[ok] * (1.0 if scale is None else scale[k])
         err = truth[ok] - center[ok]
         inside = np.abs(err) <= half
@@ -230,7 +240,7 @@ def fit_rollout_calibration(m: Moments, dt: float, horizons_s: Sequence[float],
             counts.append(0)
             continue
         center, std, truth = _at(m.center, n), _at(m.std, n), _at(m.truth, n)
-        ok = np.isfinite(center).all(axis=1) & np.isfinite(truth).all(axis=1)
+        ok = _scorable(center, std, truth)
         counts.append(int(ok.sum()))
         err = np.abs(truth[ok] - center[ok])
         with np.errstate(divide="ignore", invalid="ignore"):
