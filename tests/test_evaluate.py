@@ -174,3 +174,24 @@ def test_eval_cli_subset_and_aggregate(cfg, tmp_path: Path) -> None:
                    capture_output=True, timeout=300)
     summary = (tmp_path / "multi" / "summary.csv").read_text()
     assert "E2,test/one_step_rmse,2" in summary
+
+
+@pytest.mark.parametrize(("seconds", "expected"), [(10.0, None), (20.0, 0.1), (30.0, 0.1)])
+def test_the_20_s_rollout_score_of_an_episode_needs_20_s(seconds: float, expected) -> None:
+    """A real-flight segment shorter than 20 s has no rollout_rmse@20s (was its whole RMSE)."""
+    from types import SimpleNamespace
+
+    from ustar.eval.evaluate import RolloutErrors, _episode_result
+
+    H, dt = 50, 0.02
+    T = H + round(seconds / dt)
+    z = np.full((T - H, 12), 0.1)
+    z[round(20 / dt):] = 9.0  # beyond 20 s: must not count
+    ep = SimpleNamespace(length=T, states=np.zeros((T, 12)), t=np.arange(T) * dt, id=0)
+    r = RolloutErrors(np.zeros((T, 12)), None, z, np.zeros((T - H, 3)), None, None)
+    split = {"err": [np.zeros((T - H, 12))], "mean": [np.zeros((T - H, 12))]}
+    row = _episode_result("test", ep, r, np.zeros(T), [], split, 0, H, np.ones(12), dt).row
+    if expected is None:
+        assert np.isnan(row["rollout_rmse@20s"])
+    else:
+        assert row["rollout_rmse@20s"] == pytest.approx(expected)

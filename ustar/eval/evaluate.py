@@ -427,11 +427,12 @@ def _episode_result(name: str, ep: Episode, r: RolloutErrors, score: np.ndarray,
         out[history:] = split[key][i]
         return out
 
+    n20 = round(20 / dt)  # a rollout shorter than 20 s (a real-flight segment) has no 20 s score
     row = {
         "subset": name, "episode": ep.id,
         "one_step_rmse": float(_nan_rmse(split["err"][i] / state_std)),
         "rollout_pos_rmse_m": float(_nan_rmse(r.pos_err)),
-        "rollout_rmse@20s": float(_nan_rmse(r.z_err[: round(20 / dt)])),
+        "rollout_rmse@20s": float(_nan_rmse(r.z_err[:n20])) if len(r.z_err) >= n20 else math.nan,
         "diverged_at_s": None if r.diverged_at is None else float(ep.t[r.diverged_at]),
         "maneuver_segments": len(segs),
     }
