@@ -99,6 +99,7 @@ def test_metadata_describes_the_inputs(runs, exported) -> None:
         meta = read_metadata(path, fmt)
         assert meta["variant"] == "E5" and meta["history"] == 50 and meta["dt_s"] == 0.02
         assert meta["inputs"]["states"] == list(STATE_NAMES)
+        assert meta["input_modes"] == {"states": "clean", "wind": "true"}
         assert meta["outputs"] == ["mean", "std"]
         assert meta["checkpoint_sha256"] == sha256_file(runs["E5"] / "checkpoints/last.ckpt")
     assert read_metadata(exported("E2", "torchscript"), "torchscript")["outputs"] == ["mean"]

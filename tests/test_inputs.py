@@ -146,6 +146,11 @@ def test_withheld_wind_removes_the_channels_and_the_prior_sees_still_air(cfg, ep
                      torch.zeros(2, 3), net.dt)
     torch.testing.assert_close(pred.extras["physics_raw"],
                                (still[:, :6] - batch.states[:, -1, :6]) / net.dt)
+    # a caller that passes the real wind (Model.step, an export) gets the same prediction
+    real = WindowDataset([ep], H, 1).__getitems__([3, 9]).wind[:, :H]
+    assert real.abs().max() > 0
+    windy = net(batch.states, batch.controls[:, :H], real)
+    torch.testing.assert_close(windy.mean, pred.mean, rtol=0, atol=0)
 
 
 def test_ood_noise_equals_test_under_clean_inputs_and_differs_under_observed(

@@ -167,9 +167,11 @@ class Model:
         """The tensor-level one-step map, for batch use (physical units, float32).
 
         Args:
-            states: (B, H, 12) the history's states.
+            states: (B, H, 12) the history's states (a run trained on ``states=observed``:
+                as an estimator gives them, the last value held over a gap).
             controls: (B, H, 4) the history's controls.
-            wind: (B, H, 3) the history's wind.
+            wind: (B, H, 3) the history's wind (ignored by a run trained with
+                ``wind=withheld``, whose prior sees still air, as in training).
 
         Returns:
             The predicted state one step after the last history sample.

@@ -191,6 +191,9 @@ def metadata(config: Any, net: NextStatePredictor, checkpoint: Path,
         "dt_s": float(net.dt),
         "inputs": {"states": list(STATE_NAMES), "controls": list(CONTROL_NAMES),
                    "wind": list(WIND_NAMES)},
+        # what the run was trained on (ustar.data.inputs): withheld wind is ignored by the
+        # graph; observed states want what an estimator gives, the last value held over gaps
+        "input_modes": dict(net.inputs),
         "outputs": list(outputs),
         "units": dict(UNITS),
         "checkpoint": checkpoint.name,

@@ -332,6 +332,10 @@ class NextStatePredictor(nn.Module):
             mean = apply_increment(x, delta)
         else:
             d = x[:, DYNAMIC]
+            if self.inputs["wind"] == "withheld":
+                # trained without wind, the prior saw zero wind: so it does whatever the
+                # caller passes (Model.step, an exported graph), as the encoder drops it
+                w = torch.zeros_like(w)
             F = (rk4_step(self.physics, x, c, w, self.dt)[:, DYNAMIC] - d) / self.dt
             drift = F
             if self.head is not None:
