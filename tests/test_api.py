@@ -234,3 +234,24 @@ def test_your_own_encoder_trains_and_loads_once_allowed(tiny_root: Path, tmp_pat
         assert type(model.net.encoder).__name__ == "MeanEncoder"
     finally:
         ALLOWED_TARGETS[:] = before
+
+
+def _crossing_south(ep: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The episode turned so that its heading crosses pi mid-way: (unwrapped, wrapped)."""
+    turned = ep.copy()
+    turned["psi"] = ep["psi"] + (np.pi - ep["psi"].iloc[len(ep) // 2])
+    wrapped = turned.copy()
+    wrapped["psi"] = np.angle(np.exp(1j * turned["psi"].to_numpy()))  # in (-pi, pi]
+    assert np.abs(np.diff(wrapped["psi"])).max() > np.pi  # it does jump
+    if turned["psi"].iloc[0] > np.pi:  # unwrapping starts from the first sample's branch
+        turned["psi"] -= 2 * np.pi
+    return turned, wrapped
+
+
+def test_a_heading_in_minus_pi_pi_is_unwrapped(model: Model, episode: pd.DataFrame) -> None:
+    turned, wrapped = _crossing_south(episode)
+    a, b = model.predict(turned), model.predict(wrapped)
+    pd.testing.assert_frame_equal(a, b, rtol=1e-6, atol=1e-5)
+    start = len(episode) // 2 + 10  # the history holds the jump
+    pd.testing.assert_frame_equal(model.simulate(turned, start, 60),
+                                  model.simulate(wrapped, start, 60), rtol=1e-6, atol=1e-5)

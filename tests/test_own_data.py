@@ -132,6 +132,21 @@ def test_from_frames_round_trip(px4_root: Path, tmp_path: Path) -> None:
     assert list(ustar.load_dataset(tmp_path / "roles")) == ["train", "val", "test"]
 
 
+def test_from_frames_unwraps_a_heading_in_minus_pi_pi(px4_root: Path, tmp_path: Path) -> None:
+    frame = ustar.load_dataset(px4_root)["px4"][0]
+    turned = frame.copy()
+    turned["psi"] = frame["psi"] + (np.pi - frame["psi"].iloc[len(frame) // 2])
+    wrapped = turned.copy()
+    wrapped["psi"] = np.angle(np.exp(1j * turned["psi"].to_numpy()))
+    assert np.abs(np.diff(wrapped["psi"])).max() > np.pi
+    from_frames([wrapped], root=tmp_path / "mine", subsets="flights")
+    back = ustar.load_dataset(tmp_path / "mine")["flights"][0]
+    assert np.abs(np.diff(back["psi"])).max() < 0.5  # continuous again
+    shift = back["psi"].iloc[0] - turned["psi"].iloc[0]  # a whole turn at most
+    np.testing.assert_allclose(back["psi"] - shift, turned["psi"], atol=1e-12)
+    assert round(shift / (2 * np.pi)) * 2 * np.pi == pytest.approx(shift, abs=1e-12)
+
+
 def test_from_frames_refuses_frames_of_another_schema(px4_root: Path, tmp_path: Path) -> None:
     frame = ustar.load_dataset(px4_root)["px4"][0]
     for bad, fragment in ((frame.rename(columns={"pos_n": "x_north"}),

@@ -40,6 +40,7 @@ from ustar.data.inputs import OBSERVED_COLUMNS, InputModes, episode_inputs, inpu
 from ustar.errors import UserError
 from ustar.eval.calibration import Calibration, RunIdentity, load_calibration
 from ustar.eval.evaluate import one_step_predictions
+from ustar.frames import unwrap_heading
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout, sample_rollout
 from ustar.runs import load_run as _load_run
@@ -88,7 +89,8 @@ def _columns(episode: EpisodeLike, extra: Sequence[str] = ()) -> dict[str, np.nd
             raise InputError(f"column {c!r} is not numeric: {err}") from err
         if arr.ndim != 1:
             raise InputError(f"column {c!r} must be one-dimensional, got shape {arr.shape}")
-        cols[c] = arr
+        # a heading in (-pi, pi] is unwrapped: the heading frame subtracts headings
+        cols[c] = unwrap_heading(arr) if c in ("psi", "obs_psi") else arr
     lengths = {len(a) for a in cols.values()}
     if len(lengths) != 1:
         raise InputError(f"the episode's columns differ in length: "

@@ -161,6 +161,20 @@ def ned_marginal_std(std: Array, psi: Array) -> Array:
 
 
 # -- attitude -----------------------------------------------------------------------------
+def unwrap_heading(psi: np.ndarray) -> np.ndarray:
+    """A heading series with its 2 pi jumps removed, as every frame here expects it.
+
+    A heading from atan2 or a quaternion (in (-pi, pi]) jumps by 2 pi where it crosses
+    south; `heading_frame` subtracts headings, so a jump inside a history would read as a
+    half turn. `numpy.unwrap` over the finite samples (non-finite ones stay, the steps across
+    them joined); a series already unwrapped comes back unchanged.
+    """
+    out = np.array(psi, dtype=np.float64)
+    finite = np.isfinite(out)
+    out[finite] = np.unwrap(out[finite])
+    return out
+
+
 def dcm_ned_to_body(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation from NED to body axes (3-2-1 Euler angles); its transpose is R."""
     cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
