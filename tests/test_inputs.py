@@ -93,6 +93,19 @@ def test_hold_last_value_at_dropouts_and_the_held_flag(episodes) -> None:
     assert float(flag.sum()) == 4.0  # exactly the held samples (the first has no predecessor)
 
 
+def test_a_leading_gap_without_values_holds_the_first_available_sample(episodes) -> None:
+    ep = with_obs(episodes["test"][0], noise=0.01, dropped=(0, 1, 2))
+    for s in STATE_NAMES:
+        ep.extra[f"obs_{s}"][:3] = np.nan  # a real log's gap: no values (the loader allows it)
+    obs = np.stack([ep.extra[f"obs_{s}"] for s in STATE_NAMES], axis=1)
+    held = observed_states(ep)
+    assert np.isfinite(held).all()
+    np.testing.assert_array_equal(held[:4], np.repeat(obs[3:4], 4, 0))
+    ep.extra["obs_available"][:] = 0.0  # and nothing available at all: refused, named
+    with pytest.raises(DatasetError, match=f"episode {ep.id}: no sample has obs_available"):
+        observed_states(ep)
+
+
 def test_wind_estimate_lag_and_noise_statistics_match_parameters(episodes) -> None:
     ep = copy.deepcopy(episodes["test"][0])
     dt = float(ep.t[1] - ep.t[0])

@@ -159,7 +159,16 @@ def observed_states(episode: Episode) -> np.ndarray:
     obs = np.stack([episode.extra[f"obs_{s}"] for s in STATE_NAMES], axis=1)
     available = episode.extra["obs_available"] > 0.5
     steps = np.arange(episode.length)
-    last = np.maximum.accumulate(np.where(available, steps, 0))
+    # before the first available sample there is nothing to hold: the first sample's stored
+    # value is held, or, where that is no number (a gap in a real log), the first available
+    first = 0
+    if not np.isfinite(obs[0]).all():
+        if not available.any():
+            raise DatasetError(f"episode {episode.id}: no sample has obs_available = 1 and "
+                               "its first obs_* values are not finite, so states=observed "
+                               "has nothing to hold; drop the episode or use states=clean")
+        first = int(np.argmax(available))
+    last = np.maximum.accumulate(np.where(available, steps, first))
     return obs[last]
 
 
