@@ -255,3 +255,8 @@ def test_a_heading_in_minus_pi_pi_is_unwrapped(model: Model, episode: pd.DataFra
     start = len(episode) // 2 + 10  # the history holds the jump
     pd.testing.assert_frame_equal(model.simulate(turned, start, 60),
                                   model.simulate(wrapped, start, 60), rtol=1e-6, atol=1e-5)
+
+
+def test_load_run_takes_the_checkpoints_folder_too(trained: Path, model: Model) -> None:
+    again = ustar.load_run(trained / "checkpoints")
+    assert again.checkpoint == model.checkpoint
