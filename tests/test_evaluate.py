@@ -49,15 +49,15 @@ class Oracle(nn.Module):
         self.weight = nn.Parameter(torch.zeros(1))
         self.blow_up = blow_up_mps
         self.next = {}
-        for e in eps:
-            x = torch.from_numpy(e.states).float()
+        for e in eps:  # keyed by the float32 row: the same key in float64 evaluation too
+            x = torch.from_numpy(e.states)
             for k in range(len(x) - 1):
-                self.next[x[k].numpy().tobytes()] = x[k + 1]
+                self.next[x[k].float().numpy().tobytes()] = x[k + 1]
 
     def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
         current = states[:, -1]
-        mean = torch.stack([self.next[row.numpy().tobytes()] if self.blow_up == 0 else row
-                            for row in current])
+        mean = torch.stack([self.next[row.float().numpy().tobytes()].to(states.dtype)
+                            if self.blow_up == 0 else row for row in current])
         if self.blow_up:
             mean = mean.clone()
             mean[:, 0] += self.blow_up
@@ -79,6 +79,37 @@ def test_oracle_gives_zero_error(episodes, settings) -> None:
     assert m["test/position_reference_gap_m"] < 0.01
     assert abs(m["test/rollout_pos_rmse_m_jsb"] - m["test/position_reference_gap_m"]) < 1e-3
     assert len(result.horizons) == 201 - 50
+
+
+class IncrementOracle(Oracle):
+    """Adds the exact recorded increment to the state it is shown, as a predictor does."""
+
+    def __init__(self, eps: list, dt: float) -> None:
+        super().__init__(eps, dt)
+        for e in eps:
+            x = torch.from_numpy(e.states)
+            for k in range(len(x) - 1):
+                self.next[x[k].float().numpy().tobytes()] = x[k + 1] - x[k]
+
+    def forward(self, states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
+        current = states[:, -1]
+        return Prediction(mean=current + torch.stack(
+            [self.next[row.float().numpy().tobytes()] for row in current]).to(states.dtype))
+
+
+def test_one_step_scores_are_not_float32_rounding(episodes) -> None:
+    """A perfect increment scores zero in position and heading, which float32 cannot hold.
+
+    In float32, x + increment at a 2 km position rounds by up to 6e-5 m: the size of a
+    physics-based model's whole one-step position error (review of the evaluation).
+    """
+    from ustar.eval.evaluate import one_step_predictions
+
+    eps = episodes["test"]
+    out = one_step_predictions(IncrementOracle(eps, 0.02), eps, 50, 4096)
+    err = out["mean"] - out["target"]
+    assert np.abs(err).max() < 1e-9
+    assert out["mean"].dtype == np.float64
 
 
 def test_blow_up_is_marked_diverged_at_the_right_step(episodes, settings) -> None:

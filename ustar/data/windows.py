@@ -23,8 +23,8 @@ from ustar.types import CONTROL_DIM, INPUT_DIM, STATE_DIM, Window
 
 
 def stack_episodes(episodes: Sequence[Episode], inputs: InputModes | None = None,
-                   seed: int = 0) -> tuple[Tensor, Tensor]:
-    """Concatenate episodes into one float32 tensor and their start offsets (E+1,).
+                   seed: int = 0, dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor]:
+    """Concatenate episodes into one `dtype` tensor and their start offsets (E+1,).
 
     Columns: [states | controls | wind] (N, 19) with the default inputs; otherwise
     [input states | controls | input wind | clean states] (N, 31), `seed` the dataset's.
@@ -35,7 +35,7 @@ def stack_episodes(episodes: Sequence[Episode], inputs: InputModes | None = None
         arrays = [np.concatenate([s, e.controls, w, e.states], axis=1)
                   for e in episodes for s, w in [episode_inputs(e, inputs, seed)]]
     offsets = np.cumsum([0] + [len(a) for a in arrays])
-    base = torch.from_numpy(np.concatenate(arrays).astype(np.float32))
+    base = torch.from_numpy(np.concatenate(arrays)).to(dtype)
     return base, torch.from_numpy(offsets)
 
 
@@ -53,10 +53,13 @@ class WindowDataset(Dataset):
         inputs: what the history holds (None: clean states, true wind); the targets are
             always the clean states.
         seed: the dataset's seed (its manifest's), for the estimated wind.
+        dtype: of the stored windows (float32 for training; the evaluation's one-step
+            scores use float64, `ustar.eval.evaluate.one_step_predictions`).
     """
 
     def __init__(self, episodes: Sequence[Episode], history: int, horizon: int,
-                 stride: int = 1, inputs: InputModes | None = None, seed: int = 0) -> None:
+                 stride: int = 1, inputs: InputModes | None = None, seed: int = 0,
+                 dtype: torch.dtype = torch.float32) -> None:
         if not episodes:
             raise ValueError("WindowDataset needs at least one episode")
         shortest = min(e.length for e in episodes)
@@ -66,7 +69,7 @@ class WindowDataset(Dataset):
                              "longer episodes")
         self.history, self.horizon = history, horizon
         self.episode_ids = [e.id for e in episodes]
-        self.base, offsets = stack_episodes(episodes, inputs, seed)
+        self.base, offsets = stack_episodes(episodes, inputs, seed, dtype)
         # the clean target states: the first columns, or the last 12 in a realistic mode
         self._target = slice(INPUT_DIM, None) if self.base.shape[1] > INPUT_DIM else (
             slice(0, STATE_DIM))

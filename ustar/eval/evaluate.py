@@ -8,6 +8,7 @@ metrics plus the arrays the figures and CSV files need.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -104,8 +105,14 @@ def one_step_predictions(net: NextStatePredictor, episodes: Sequence[Episode], h
     ``target`` (N, 12), ``x`` (N, 12) the current input state, ``wind`` (N, 3) the current
     input wind,
     and gated models' ``gate``, ``physics``, ``residual``, ``physics_raw`` (N, 6).
+
+    Computed in float64 (windows and a float64 copy of `net`): in float32 a position of
+    2 km or a heading of 6 rad alone rounds by up to 6e-5 m and 2.4e-7 rad, the size of a
+    physics-based model's whole one-step position and heading error, so those scores (and
+    the derivative ones built on them) would measure the rounding, not the model.
     """
-    data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed)
+    data = WindowDataset(episodes, history, 1, inputs=inputs, seed=seed, dtype=torch.float64)
+    net = copy.deepcopy(net).double()
     device = net.norm.state_mean.device  # the windows go where the weights are
     out: dict[str, list[Tensor]] = {}
     for start in range(0, len(data), batch_size):
