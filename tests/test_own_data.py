@@ -139,12 +139,18 @@ def test_from_frames_unwraps_a_heading_in_minus_pi_pi(px4_root: Path, tmp_path: 
     wrapped = turned.copy()
     wrapped["psi"] = np.angle(np.exp(1j * turned["psi"].to_numpy()))
     assert np.abs(np.diff(wrapped["psi"])).max() > np.pi
+    # its observation, noisy across +-pi at the first sample: put beside the true heading
+    noise = 0.01 * np.random.default_rng(0).standard_normal(len(frame))
+    wrapped["obs_psi"] = np.angle(np.exp(1j * (turned["psi"].to_numpy() + noise)))
+    wrapped.loc[wrapped.index[0], "obs_psi"] = -np.pi + 0.005
+    wrapped["obs_available"] = 1.0
     from_frames([wrapped], root=tmp_path / "mine", subsets="flights")
     back = ustar.load_dataset(tmp_path / "mine")["flights"][0]
     assert np.abs(np.diff(back["psi"])).max() < 0.5  # continuous again
     shift = back["psi"].iloc[0] - turned["psi"].iloc[0]  # a whole turn at most
     np.testing.assert_allclose(back["psi"] - shift, turned["psi"], atol=1e-12)
     assert round(shift / (2 * np.pi)) * 2 * np.pi == pytest.approx(shift, abs=1e-12)
+    assert np.abs(back["obs_psi"] - back["psi"]).max() < 0.5  # not a turn apart
 
 
 def test_from_frames_refuses_frames_of_another_schema(px4_root: Path, tmp_path: Path) -> None:

@@ -134,6 +134,16 @@ def test_a_start_with_one_particle_left_is_not_scored() -> None:
         assert math.isfinite(out[f"t/rollout_is95@0.5s/{g}"])
 
 
+def test_an_ensemble_start_with_one_member_left_has_no_interval() -> None:
+    from ustar.eval.ensemble import _mixture
+
+    det = np.random.default_rng(1).normal(size=(5, 3, 4, STATE_DIM))  # (M, B, n, 12)
+    det[1:, 0, 2:] = np.nan  # start 0: four of five members diverged from step 3 on
+    center, epi, _ = _mixture(det, None)
+    assert np.isnan(epi[0, 2:]).all() and np.isfinite(epi[0, :2]).all()
+    assert np.isfinite(epi[1:]).all() and np.isfinite(center).all()
+
+
 def test_calibration_fitted_on_val_restores_coverage_of_a_too_narrow_model() -> None:
     truth_net, model = ToyAR(sigma=0.1), ToyAR(sigma=0.03)  # the model's sigma is 3x too small
     val = toy_episodes(100, 6 + 20, truth_net, seed=2)

@@ -175,6 +175,17 @@ def unwrap_heading(psi: np.ndarray) -> np.ndarray:
     return out
 
 
+def heading_near(angle: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """`angle` moved by whole turns onto `reference`'s branch (within pi of it), sample-wise.
+
+    An observed heading unwrapped on its own can sit a turn away from the true one (noise
+    across +-pi at its first sample, a gap in a turn); this puts it beside the true heading.
+    Non-finite samples stay.
+    """
+    angle, reference = np.asarray(angle, np.float64), np.asarray(reference, np.float64)
+    return reference + np.angle(np.exp(1j * (angle - reference)))
+
+
 def dcm_ned_to_body(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation from NED to body axes (3-2-1 Euler angles); its transpose is R."""
     cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),

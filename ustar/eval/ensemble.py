@@ -104,6 +104,9 @@ def _mixture(det: np.ndarray, ale_var: np.ndarray | None) -> tuple[np.ndarray, .
         center = np.nanmean(det, axis=0)
         epi = np.nanvar(det, axis=0)  # ddof 0: the mixture's moments
         ale = np.zeros_like(epi) if ale_var is None else np.nanmean(ale_var, axis=0)
+    # one member left has no spread between members: no interval there, so the start is not
+    # scored at that step (as a start with one particle left, `rollout_uncertainty`)
+    epi[np.isfinite(det).sum(axis=0) < 2] = np.nan
     return center, epi, ale
 
 
