@@ -210,6 +210,15 @@ def test_run_is_calibrated_on_val_only_and_eval_applies_or_refits(cfg, tiny_root
     again = _eval(tmp_path / "old", "subset=test")
     assert json.loads((tmp_path / "old/calibration.json").read_text()) == saved
     assert again["test/picp95_cal"] == metrics["test/picp95_cal"]
+    # a one-step part fitted before the float64 scores (no one_step_dtype) is refitted
+    assert saved["fitted_on"]["one_step_dtype"] == "float64"
+    before = json.loads(json.dumps(saved))
+    del before["fitted_on"]["one_step_dtype"]
+    before["one_step"]["states"] = {n: {k: 7.0 for k in f}
+                                    for n, f in before["one_step"]["states"].items()}
+    (tmp_path / "old/calibration.json").write_text(json.dumps(before))
+    _eval(tmp_path / "old", "subset=test")
+    assert json.loads((tmp_path / "old/calibration.json").read_text()) == saved
 
     # a calibration of another checkpoint is refused, naming what differs
     other = json.loads((run_dir / "calibration.json").read_text())

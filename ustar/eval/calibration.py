@@ -107,6 +107,9 @@ class FittedOn:
     episodes: list[int]
     data_root: str
     inputs: str = DEFAULT_INPUTS  # the input modes of the fit: the run's own (data.inputs)
+    # the precision of the one-step errors fitted (`one_step_predictions`); files written
+    # before the evaluation scored them in float64 (2026-12-22) hold float32 fits
+    one_step_dtype: str = "float64"
 
 
 @dataclass(frozen=True)
@@ -158,7 +161,8 @@ class Calibration:
                           "data_root": self.fitted_on.data_root,
                           # written only for realistic inputs: clean runs' files stay as they were
                           **({} if self.fitted_on.inputs == DEFAULT_INPUTS
-                             else {"inputs": self.fitted_on.inputs})},
+                             else {"inputs": self.fitted_on.inputs}),
+                          "one_step_dtype": self.fitted_on.one_step_dtype},
             "one_step": None if self.one_step is None else {
                 "method": self.one_step.method,
                 "states": {n: {k: float(v) for k, v in self.one_step.states[n].items()}
@@ -219,7 +223,8 @@ class Calibration:
             raise bad("'rollout' must be an object or null")
         return cls(RunIdentity(run["name"], run["checkpoint"], run["checkpoint_sha256"]),
                    FittedOn(fit["subset"], list(fit["episodes"]), fit["data_root"],
-                            fit.get("inputs", DEFAULT_INPUTS)),
+                            fit.get("inputs", DEFAULT_INPUTS),
+                            str(fit.get("one_step_dtype", "float32"))),
                    one_step, rollout)
 
 
@@ -382,7 +387,13 @@ def ensure_one_step(run_dir: str | Path, cfg: DictConfig, net: NextStatePredicto
     if stale:  # fitted before #14's fix on clean inputs: the run reads other ones
         log.info("%s was fitted with inputs %s, the run reads %s: refitting",
                  calibration_path(run_dir), cal.fitted_on.inputs, modes.label)
-    if cal is not None and cal.one_step is not None and not c["refit"] and not stale:
+    old_dtype = (cal is not None and cal.one_step is not None
+                 and cal.fitted_on.one_step_dtype != FittedOn.one_step_dtype)
+    if old_dtype:  # fitted on float32 errors, whose rounding the float64 scores no longer hold
+        log.info("%s's one-step part was fitted on %s errors, the evaluation scores float64: "
+                 "refitting it", calibration_path(run_dir), cal.fitted_on.one_step_dtype)
+    if (cal is not None and cal.one_step is not None and not c["refit"] and not stale
+            and not old_dtype):
         if cal.one_step.method != c["method"]:
             raise CalibrationError(
                 f"{calibration_path(run_dir)} holds a {cal.one_step.method!r} calibration, "
