@@ -415,6 +415,8 @@ def test_single_e1_run_and_repeated_e5_show_e1_in_every_table(tmp_path: Path) ->
     rows = read_csv(res["files"]["csv"])
     assert float(rows[("E1", m)]["base_mean_diff"]) != float(rows[("E1", m)]["base_mean_diff"])
     assert int(rows[("E5", m)]["n_episodes"]) == 12
+    assert float(rows[("E5", m)]["base_diff_boot_estimate"]) == pytest.approx(bd.estimate)
+    assert int(rows[("E5", m)]["base_diff_n_episodes"]) == 12
     md = res["files"]["md"].read_text()
     sections = md.split("\n## ")
     for title in ("Table 9: representative", "Table 10: mean", "Table 10, test-episode",

@@ -259,4 +259,7 @@ def test_a_heading_in_minus_pi_pi_is_unwrapped(model: Model, episode: pd.DataFra
 
 def test_load_run_takes_the_checkpoints_folder_too(trained: Path, model: Model) -> None:
     again = ustar.load_run(trained / "checkpoints")
-    assert again.checkpoint == model.checkpoint
+    assert again.checkpoint == model.checkpoint and again.calibration == model.calibration
+    from ustar.eval.run import evaluation_dir
+
+    assert evaluation_dir(trained / "checkpoints") == evaluation_dir(trained)  # eval.py

@@ -319,12 +319,10 @@ def load_run(path: str | os.PathLike[str]) -> Model:
     with ``weights_only=True``; the normalisation statistics travel inside it, and the
     run's ``calibration.json`` (if any) is checked against that checkpoint and applied.
     """
-    path = Path(path)
-    if path.name == "checkpoints" and (path.parent / "config.yaml").is_file():
-        path = path.parent  # the checkpoint's folder: its run
     config, module, ckpt = _load_run(path)
-    calibration = load_calibration(path, RunIdentity.of(config, ckpt))
-    return Model(module.net, config, Path(path), ckpt, calibration)
+    run = ckpt.parent.parent  # the run folder (also when given its checkpoints/ folder)
+    calibration = load_calibration(run, RunIdentity.of(config, ckpt))
+    return Model(module.net, config, run, ckpt, calibration)
 
 
 def load_dataset(root: str | os.PathLike[str],

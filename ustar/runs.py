@@ -137,6 +137,14 @@ def is_finished(path: PathLike) -> bool:
     return (p / LAST_CHECKPOINT).is_file() and (p / METRICS_FILE).is_file()
 
 
+def run_folder(path: PathLike) -> Path:
+    """The run folder `path` names: itself, or the run of a ``checkpoints/`` folder given."""
+    path = Path(path)
+    if path.name == CHECKPOINT_DIR and (path.parent / CONFIG_FILE).is_file():
+        return path.parent
+    return path
+
+
 def load_run(run_dir: PathLike, checkpoint: str = "last"
              ) -> tuple[DictConfig, DynamicsModule, Path]:
     """A run's resolved config and one of its models, loaded with ``weights_only=True``.
@@ -155,7 +163,7 @@ def load_run(run_dir: PathLike, checkpoint: str = "last"
 
     from ustar.lit.dynamics import DynamicsModule
 
-    run_dir = Path(run_dir)
+    run_dir = run_folder(run_dir)
     where = "run= must be a folder written by `python train.py` (outputs/runs/<name>/<time>/)"
     if not run_dir.is_dir():
         raise RunError(f"run={run_dir}: no such folder; {where}")

@@ -61,8 +61,13 @@ def main() -> None:
             lo, hi = num(r, f"{p}diff_ci_low"), num(r, f"{p}diff_ci_high")
             blo, bhi = num(r, f"{p}diff_boot_low"), num(r, f"{p}diff_boot_high")
             verdict = ("wins" if hi < 0 and bhi < 0 else "loses" if lo > 0 and blo > 0 else "")
+            # the paired bootstrap keeps only the episodes both sides have: where that drops
+            # some, its own estimate and episode count go beside its interval
+            paired = (f"{num(r, f'{p}diff_boot_estimate'):+.3g} on "
+                      f"{int(num(r, f'{p}diff_n_episodes'))} episodes "
+                      if num(r, f"{p}diff_n_episodes") < num(r, "n_episodes") else "")
             diffs.append(f"{num(r, f'{p}mean_diff'):+.3g} [{lo:+.3g}, {hi:+.3g}] "
-                         f"[{blo:+.3g}, {bhi:+.3g}] {verdict}".rstrip())
+                         f"{paired}[{blo:+.3g}, {bhi:+.3g}] {verdict}".rstrip())
         print(f"| {m.removeprefix('test/')} | " + " | ".join(cells + diffs) + " |")
 
 

@@ -9,6 +9,7 @@ from omegaconf import DictConfig
 from ustar.channels import CONTROL_DIM, STATE_DIM, WIND_DIM
 from ustar.cli.app import run_app, user_errors
 from ustar.export import ExportError, check_format, export_run, read_metadata
+from ustar.runs import run_folder
 
 
 def export(cfg: DictConfig) -> Path:
@@ -16,7 +17,7 @@ def export(cfg: DictConfig) -> Path:
     if cfg.get("run") is None:
         raise ExportError("give run=RUN_DIR, a folder written by `python train.py`")
     suffix = check_format(str(cfg.format))
-    out = (Path(cfg.run) / "export" / f"onestep{suffix}" if cfg.get("out") is None
+    out = (run_folder(cfg.run) / "export" / f"onestep{suffix}" if cfg.get("out") is None
            else Path(cfg.out))
     return export_run(cfg.run, str(cfg.format), out, tolerance=cfg.tolerance)
 

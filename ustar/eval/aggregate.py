@@ -70,9 +70,10 @@ DEFAULT_METRICS: tuple[str, ...] = (
 CSV_COLUMNS: tuple[str, ...] = (
     "variant", "metric", "n", "n_runs", "mean", "sd", "ci_low", "ci_high",
     "mean_diff", "diff_ci_low", "diff_ci_high", "n_pairs",
-    "boot_low", "boot_high", "n_episodes", "diff_boot_low", "diff_boot_high",
-    "diff_n_episodes", "base_mean_diff", "base_diff_ci_low", "base_diff_ci_high",
-    "base_n_pairs", "base_diff_boot_low", "base_diff_boot_high", "base_diff_n_episodes",
+    "boot_low", "boot_high", "n_episodes", "diff_boot_estimate", "diff_boot_low",
+    "diff_boot_high", "diff_n_episodes", "base_mean_diff", "base_diff_ci_low",
+    "base_diff_ci_high", "base_n_pairs", "base_diff_boot_estimate", "base_diff_boot_low",
+    "base_diff_boot_high", "base_diff_n_episodes",
 )
 PER_EPISODE = Path("eval") / "per_episode.csv"
 NAN = math.nan
@@ -298,12 +299,14 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
                 "diff_ci_high": d.ci_high if d else NAN, "n_pairs": d.n if d else 0,
                 "boot_low": b.ci_low if b else NAN, "boot_high": b.ci_high if b else NAN,
                 "n_episodes": b.episodes if b else 0,
+                "diff_boot_estimate": bd.estimate if bd else NAN,
                 "diff_boot_low": bd.ci_low if bd else NAN,
                 "diff_boot_high": bd.ci_high if bd else NAN,
                 "diff_n_episodes": bd.episodes if bd else 0,
                 "base_mean_diff": e.mean if e else NAN,
                 "base_diff_ci_low": e.ci_low if e else NAN,
                 "base_diff_ci_high": e.ci_high if e else NAN, "base_n_pairs": e.n if e else 0,
+                "base_diff_boot_estimate": be.estimate if be else NAN,
                 "base_diff_boot_low": be.ci_low if be else NAN,
                 "base_diff_boot_high": be.ci_high if be else NAN,
                 "base_diff_n_episodes": be.episodes if be else 0,

@@ -30,7 +30,7 @@ from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
 from ustar.provenance import code_provenance
-from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run
+from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run, run_folder
 from ustar.utils.build import to_plain
 
 log = logging.getLogger(__name__)
@@ -63,7 +63,7 @@ def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
     """
     import yaml
 
-    run_dir = Path(run_dir)
+    run_dir = run_folder(run_dir)
     base = run_dir / EVAL_DIR
     config = run_dir / CONFIG_FILE  # a folder without one is refused by load_run
     own = (yaml.safe_load(config.read_text()) or {}).get("data", {}) \
@@ -90,7 +90,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     multi-start rollouts, each subset's sampled rollouts and their val fit, the figures and
     report).
     """
-    run_dir = Path(run_dir)
+    run_dir = run_folder(run_dir)
     check_settings(settings)
     cfg, module, ckpt = load_run(run_dir, checkpoint)
     net = module.net
