@@ -23,6 +23,8 @@ import numpy as np
 from ustar.channels import CONTROL_NAMES, JSB_POSITION_NAMES, POSITION_SLICE, STATE_NAMES
 from ustar.data.episodes import (
     FORMAT,
+    INPUT_TIMING,
+    INPUT_TIMING_KEY,
     MANIFEST,
     Episode,
     atomic_write_json,
@@ -131,6 +133,7 @@ def write_tiny_dataset(root: str | Path, counts: Mapping[str, int] = TINY_COUNTS
               "subsets": subsets}
     atomic_write_json(root / MANIFEST, {
         "format": FORMAT, "generator": "tests/synthetic.py (no JSBSim)", "seed": seed,
+        INPUT_TIMING_KEY: INPUT_TIMING,
         "config": config, "subsets": subsets, "episodes": entries,
         "regenerate": f"tests.synthetic.write_tiny_dataset({str(root)!r})"})
     return root

@@ -43,11 +43,13 @@ def test_kinematic_position_matches_jsbsim_local_position(spec10):
 
 @pytest.mark.jsbsim
 def test_initial_state_is_trim_plus_perturbation(spec10):
+    """Sample 0 is one (unrecorded) warm-up step after it (`sim._fly`): within one step."""
     cols, params = sim.simulate_episode(spec10, 5)
     trim, d = params["trim"], params["perturbation"]
-    assert cols["phi"][0] == pytest.approx(trim["phi_rad"] + d["phi_rad"], abs=1e-9)
-    assert cols["theta"][0] == pytest.approx(trim["theta_rad"] + d["theta_rad"], abs=1e-9)
-    assert cols["q"][0] == pytest.approx(d["q_radps"], abs=1e-9)
+    for name, initial in (("phi", trim["phi_rad"] + d["phi_rad"]),
+                          ("theta", trim["theta_rad"] + d["theta_rad"]), ("q", d["q_radps"])):
+        step = abs(cols[name][1] - cols[name][0])  # the next step's change
+        assert abs(cols[name][0] - initial) <= 2 * step + 1e-9, name
     assert cols["wind_n"][0] == params["wind_mean_mps"][0]  # OU starts at its mean
     assert 0.7 < trim["throttle"] < 0.82  # SPEC §1.2: trim throttle about 0.72-0.80
     assert abs(d["u_mps"]) <= 1.0 and abs(d["phi_rad"]) <= 0.03
@@ -222,10 +224,10 @@ def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -
         chain = chain_of(spec, channel, sign)
         x0 = float(chain.control(np.array([trim[channel]]))[0])
         delayed = np.concatenate([np.full(d, trim[channel]), cols[channel][:len(t) - d]])
-        pos = cols[f"jsbsim:{surface}"][1:]     # row k+1 is the surface after command k
-        ideal = chain.simulate(delayed, x0, hysteresis=False)[:-1]
-        model = chain.simulate(cols[f"{channel}_applied"], x0)[:-1]
-        settled = settled_mask(chain, delayed, x0)[:-1]
+        pos = cols[f"jsbsim:{surface}"]     # row k is the surface after command k (sim._fly)
+        ideal = chain.simulate(delayed, x0, hysteresis=False)
+        model = chain.simulate(cols[f"{channel}_applied"], x0)
+        settled = settled_mask(chain, delayed, x0)
         masks.append(settled)
         out[surface] = {"err": np.degrees(pos - ideal), "settled": settled,
                         "model": np.abs(model - pos).max()}
@@ -233,7 +235,7 @@ def surface_errors(spec: dict, episode_id: int, overrides: dict | None = None) -
     out["effective-aileron"] = {"err": 0.5 * (left["err"] - right["err"]),
                                 "settled": masks[1] & masks[2], "model": 0.0}
     for v in out.values():
-        v["last"] = t[1:] > t[-1] - 10.0
+        v["last"] = t > t[-1] - 10.0
     return out
 
 

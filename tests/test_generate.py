@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -65,6 +66,7 @@ def test_manifest_records_versions_config_params_and_every_column(small, small_r
     manifest = json.loads((small_root / "manifest.json").read_text())
     assert manifest["jsbsim"] == "1.2.4" and manifest["generator"].startswith("ustar.data.generate")
     assert manifest["config"] == to_spec(small) and manifest["seed"] == 42
+    assert manifest["input_timing"] == "row k flies k -> k+1"  # sim._fly's alignment
     ids = [e["id"] for e in manifest["episodes"]]
     assert ids == [0, 1, 40, 48, 49, 58, 68, 69, 78, 79, 88, 89]
     e = manifest["episodes"][-1]
@@ -213,3 +215,20 @@ def test_full_default_dataset_generates_and_verifies(tmp_path):
     assert [len(ds.episodes(s)) for s in ds.subsets] == [40, 8, 10, 10, 10, 10, 10]
     assert all(ep.length == 2001 for s in ds.subsets for ep in ds.episodes(s))
     assert verify_dataset(tmp_path / "full") == []
+
+
+def test_a_folder_generated_with_inputs_one_step_late_is_refused(small, small_root, tmp_path):
+    """Generated before 2026-12-22 (no input_timing): not trained on, not resumed."""
+    from ustar.data.episodes import DatasetError, resolve_generator
+    from ustar.data.generate import generate_dataset
+
+    old = tmp_path / "old"
+    shutil.copytree(small_root, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    del manifest["input_timing"]
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    for call in (lambda: resolve_generator(old, to_spec(small)),
+                 lambda: resolve_generator(old, "from_manifest"),
+                 lambda: generate_dataset(to_spec(small), old, workers=1, progress=False)):
+        with pytest.raises(DatasetError, match=r"generated before 2026-12-22.*regenerate"):
+            call()

@@ -28,6 +28,10 @@ from ustar.errors import UserError
 
 MANIFEST = "manifest.json"
 FORMAT = "ustar-dataset/1"
+#: A generated dataset's manifest key and value saying that row k's controls and wind fly the
+#: step k -> k+1 (`ustar.data.generation.sim._fly`). Folders generated before 2026-12-22 lack
+#: it: their rows' inputs flew the step after (JSBSim integrates before it reads them).
+INPUT_TIMING_KEY, INPUT_TIMING = "input_timing", "row k flies k -> k+1"
 
 APPLIED_NAMES = tuple(f"{c}_applied" for c in CONTROL_NAMES)
 OBS_NAMES = tuple(f"obs_{s}" for s in STATE_NAMES)
@@ -340,12 +344,28 @@ def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [f"{prefix[:-1]}: {old!r} -> {new!r}"]
 
 
+def check_input_timing(root: str | os.PathLike[str], manifest: dict[str, Any]) -> None:
+    """Refuse a generated folder whose rows' controls and wind fly the step after their own.
+
+    Generated before 2026-12-22 (no `INPUT_TIMING_KEY`): training on it would teach the
+    models, and score the prior, one sample out of step. Regenerating takes seconds.
+    """
+    if manifest.get(INPUT_TIMING_KEY) == INPUT_TIMING:
+        return
+    raise DatasetError(
+        f"{root} was generated before 2026-12-22, when each row's controls and wind flew "
+        "the step after its own (one sample late: JSBSim integrates before it reads them); "
+        f"delete the folder and regenerate it ({regenerate_hint(root, manifest)}), or "
+        "give another data.root")
+
+
 def check_same_config(root: str | os.PathLike[str], manifest: dict[str, Any],
                       config: dict[str, Any]) -> None:
     """Raise `DatasetError` naming the differing keys unless `root` was made with `config`.
 
     `config` is a generator config; what `root` was made with is read from its manifest.
     """
+    check_input_timing(root, manifest)
     diffs = config_diff(manifest.get("config") or {}, config)
     if not diffs:
         return
@@ -397,6 +417,7 @@ def resolve_generator(root: str | os.PathLike[str],
         if manifest is None:
             raise DatasetError(f"data.generator=from_manifest: {root} holds no {MANIFEST}; "
                                "point data.root at an existing dataset folder")
+        check_input_timing(root, manifest)
         return manifest.get("config")
     if isinstance(generator, str):
         raise DatasetError(f"data.generator={generator}: not a generator config; choose "

@@ -31,6 +31,8 @@ from omegaconf import DictConfig, OmegaConf
 from ustar.channels import CONTROL_NAMES, STATE_NAMES, WIND_NAMES
 from ustar.data.episodes import (
     FORMAT,
+    INPUT_TIMING,
+    INPUT_TIMING_KEY,
     MANIFEST,
     Dataset,
     Episode,
@@ -224,7 +226,8 @@ def _fresh_manifest(spec: dict[str, Any], root: Path) -> dict[str, Any]:
         for i in subset_ids(spec, name):
             episodes.append({"id": i, "subset": name, "file": episode_file(name, i),
                              "sha256": None, "params": None})
-    return {"format": FORMAT, **_versions(), "seed": spec["seed"], "config": spec,
+    return {"format": FORMAT, **_versions(), INPUT_TIMING_KEY: INPUT_TIMING,
+            "seed": spec["seed"], "config": spec,
             "subsets": {n: {"first_id": s["first_id"], "count": s["count"]}
                         for n, s in spec["subsets"].items()},
             "episodes": sorted(episodes, key=lambda e: e["id"]),

@@ -225,14 +225,24 @@ def _backlash(spec: dict[str, Any], applied: np.ndarray, base: np.ndarray) -> np
 def _fly(fdm: Any, episode_id: int, t: np.ndarray, controls: np.ndarray, wind_fps: np.ndarray,
          rho_scale: float, r_gas: float,
          extra_reads: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """The per-step loop: read READ, write controls, wind and density, step.
+    """The per-step loop: read READ, write the next row's controls and wind and the density, step.
+
+    JSBSim's `run()` integrates first, with the accelerations the previous pass computed,
+    and then computes new ones from the properties written before it. So the inputs that
+    fly the step k -> k+1 must be written before the run that yields sample k: row k+1's
+    are written after sample k is read, and row 0's before one unrecorded warm-up run
+    after the initialisation (whose own pass, `run_ic`, computes its accelerations in
+    still air with the trim commands: the warm-up integrates those, and sample 0 is the
+    state after it). Row k's controls and wind then fly the step k -> k+1, as the
+    dataset's rows say (docs/data.md); JSBSim's actuators see the same command sequence
+    as before (trim, then row 0, 1, ...), as the backlash compensation assumes.
 
     Only JSBSim calls on cached property nodes and Python floats run per step (everything
     else is precomputed or computed on the whole arrays afterwards).
 
     Returns:
         (T, len(READ)) raw reads and (T, len(extra_reads)) extra reads, sample k before
-        the step that flies row k of `controls` and `wind_fps`.
+        the step that row k of `controls` and `wind_fps` flies.
     """
     node = fdm.get_property_manager().get_node
     gu, gv, gw, gp, gq, gr, gphi, gtheta, gpsi, gvn, gve, gvd, glat, glon, gh = (
@@ -248,24 +258,26 @@ def _fly(fdm: Any, episode_id: int, t: np.ndarray, controls: np.ndarray, wind_fp
     extra: list[list[float]] = []
     add, add_extra, run = rows.append, extra.append, fdm.run
     last = len(t) - 1
-    for k in range(last + 1):
-        add((gu(), gv(), gw(), gp(), gq(), gr(), gphi(), gtheta(), gpsi(), gvn(), gve(), gvd(),
-             glat(), glon(), gh()))
-        if extra_get:
-            add_extra([g() for g in extra_get])
+    for k in range(-1, last + 1):  # k = -1: the warm-up run, which writes row 0
+        if k >= 0:
+            add((gu(), gv(), gw(), gp(), gq(), gr(), gphi(), gtheta(), gpsi(), gvn(), gve(),
+                 gvd(), glat(), glon(), gh()))
+            if extra_get:
+                add_extra([g() for g in extra_get])
         if k == last:
             break
-        s_el(c_el[k])
-        s_ail(c_ail[k])
-        s_rud(c_rud[k])
-        s_thr(c_thr[k])
-        s_wn(w_n[k])
-        s_we(w_e[k])
-        s_wd(w_d[k])
+        s_el(c_el[k + 1])  # row k+1 flies the step k+1 -> k+2 (docstring)
+        s_ail(c_ail[k + 1])
+        s_rud(c_rud[k + 1])
+        s_thr(c_thr[k + 1])
+        s_wn(w_n[k + 1])
+        s_we(w_e[k + 1])
+        s_wd(w_d[k + 1])
         # the override does not follow altitude: scale x the standard density, every step
         set_rho(rho_scale * get_p() / (r_gas * get_t()))
         if not run():
-            raise GenerationError(f"episode {episode_id}: JSBSim stopped at t={t[k]:.2f} s")
+            raise GenerationError(f"episode {episode_id}: JSBSim stopped at "
+                                  f"t={t[max(k, 0)]:.2f} s")
     return np.array(rows), np.array(extra).reshape(len(t), len(extra_reads))
 
 
