@@ -42,6 +42,26 @@ def test_kinematic_position_matches_jsbsim_local_position(spec10):
 
 
 @pytest.mark.jsbsim
+@pytest.mark.jsbsim
+def test_row_k_inputs_fly_the_step_from_sample_k(spec10):
+    """JSBSim's airflow at sample k, which the step k -> k+1 integrates, uses row k's wind.
+
+    (Before 2026-12-22 it used row k-1's: the inputs flew one step late; docs/data.md.)
+    """
+    from ustar.frames import dcm_ned_to_body
+
+    reads = ("velocities/u-aero-fps", "velocities/v-aero-fps", "velocities/w-aero-fps")
+    ood_wind = spec10["subsets"]["ood_wind"]["first_id"]
+    cols, _ = sim.simulate_episode(spec10, ood_wind, extra_reads=reads)
+    uvw = np.stack([cols[c] for c in "uvw"], 1)
+    air = np.stack([cols[f"jsbsim:{r}"] for r in reads], 1) * 0.3048
+    wind = np.stack([cols[f"wind_{a}"] for a in "ned"], 1)
+    R = np.stack([dcm_ned_to_body(*(cols[a][k] for a in ("phi", "theta", "psi")))
+                  for k in range(len(uvw))])
+    assert np.abs(wind[1:] - wind[:-1]).max() > 0.01  # the wind does change per step
+    np.testing.assert_allclose(air, uvw - np.einsum("kij,kj->ki", R, wind), atol=1e-9)
+
+
 def test_initial_state_is_trim_plus_perturbation(spec10):
     """Sample 0 is one (unrecorded) warm-up step after it (`sim._fly`): within one step."""
     cols, params = sim.simulate_episode(spec10, 5)
