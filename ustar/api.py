@@ -40,7 +40,7 @@ from ustar.data.inputs import OBSERVED_COLUMNS, InputModes, episode_inputs, inpu
 from ustar.errors import UserError
 from ustar.eval.calibration import Calibration, RunIdentity, load_calibration
 from ustar.eval.evaluate import one_step_predictions
-from ustar.frames import heading_near, unwrap_heading
+from ustar.frames import continuous_headings
 from ustar.models.predictor import NextStatePredictor
 from ustar.models.rollout import rollout, sample_rollout
 from ustar.runs import load_run as _load_run
@@ -94,10 +94,7 @@ def _columns(episode: EpisodeLike, extra: Sequence[str] = ()) -> dict[str, np.nd
     if len(lengths) != 1:
         raise InputError(f"the episode's columns differ in length: "
                          f"{ {c: len(a) for c, a in cols.items()} }")
-    if "psi" in cols:  # a heading in (-pi, pi] is unwrapped: the heading frame subtracts them
-        cols["psi"] = unwrap_heading(cols["psi"])
-        if "obs_psi" in cols:  # and its observation put beside it
-            cols["obs_psi"] = heading_near(cols["obs_psi"], cols["psi"])
+    continuous_headings(cols)  # the heading frame subtracts headings: no 2 pi jumps
     return cols
 
 

@@ -186,6 +186,18 @@ def heading_near(angle: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return reference + np.angle(np.exp(1j * (angle - reference)))
 
 
+def continuous_headings(columns: dict[str, np.ndarray]) -> None:
+    """Unwrap a column mapping's ``psi`` and put its ``obs_psi`` beside it, in place.
+
+    Where a user's data enters (`ustar.data.own.from_frames`, the Python API): a heading in
+    (-pi, pi] becomes continuous, and its observation is kept within pi of it.
+    """
+    if "psi" in columns:
+        columns["psi"] = unwrap_heading(columns["psi"])
+        if "obs_psi" in columns:
+            columns["obs_psi"] = heading_near(columns["obs_psi"], columns["psi"])
+
+
 def dcm_ned_to_body(phi: np.ndarray, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation from NED to body axes (3-2-1 Euler angles); its transpose is R."""
     cf, sf, ct, st, cp, sp = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),

@@ -37,7 +37,7 @@ from ustar.data.episodes import (
     read_manifest,
     write_episode,
 )
-from ustar.frames import heading_near, unwrap_heading
+from ustar.frames import continuous_headings
 
 #: The subset `from_frames` writes when none is given (``conf/data/own.yaml`` trains on it).
 DEFAULT_SUBSET = "flights"
@@ -62,10 +62,7 @@ def _episode_of(frame: Any, episode_id: int, subset: str, what: str) -> Episode:
         data = {c: np.asarray(frame[c], dtype=np.float64) for c in columns}
     except (TypeError, ValueError) as err:
         raise DatasetError(f"{what}: a column is not numeric ({err})") from None
-    if "psi" in data:  # a heading in (-pi, pi] is unwrapped (SPEC §1.1: continuous)
-        data["psi"] = unwrap_heading(data["psi"])
-        if "obs_psi" in data:  # and its observation put beside it
-            data["obs_psi"] = heading_near(data["obs_psi"], data["psi"])
+    continuous_headings(data)  # SPEC §1.1: psi is continuous
     t = data["t"]
     if t.shape[0] < 2 or not np.all(np.diff(t) > 0):
         raise DatasetError(f"{what}: column 't' must hold at least 2 strictly increasing "
