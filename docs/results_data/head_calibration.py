@@ -15,13 +15,11 @@ import sys
 import numpy as np
 import torch
 
+from ustar.channels import UNCERTAINTY_GROUPS
 from ustar.data.episodes import load_dataset
 from ustar.eval.evaluate import one_step_predictions
 from ustar.metrics.functional import gaussian_z
 from ustar.runs import load_run
-
-GROUPS = {"velocity": slice(0, 3), "rates": slice(3, 6), "attitude": slice(6, 9),
-          "position": slice(9, 12)}
 
 
 def main() -> None:
@@ -38,7 +36,7 @@ def main() -> None:
         z = (pred["mean"] - pred["target"]) / pred["std"]
         row = {"windows": len(z), "picp95": float((np.abs(z) < z95).mean()),
                "rms_z": float(np.sqrt((z**2).mean()))}
-        for name, cols in GROUPS.items():
+        for name, cols in UNCERTAINTY_GROUPS.items():
             row[f"picp95/{name}"] = float((np.abs(z[:, cols]) < z95).mean())
             row[f"rms_z/{name}"] = float(np.sqrt((z[:, cols] ** 2).mean()))
         out[subset] = row
