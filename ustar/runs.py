@@ -4,6 +4,8 @@ A *run folder* is what ``python train.py`` writes (``outputs/runs/<name>/<time>/
 multirun job folder)::
 
     config.yaml              the resolved training config
+    data.json                what it trained on: the folder, its input timing, a
+                             fingerprint of its train and val episodes (`data_record`)
     metrics.json             training and test metrics (written when training finishes)
     checkpoints/last.ckpt    the model after the whole schedule (what is evaluated)
     checkpoints/best.ckpt    the best one-step validation epoch
@@ -38,6 +40,7 @@ if TYPE_CHECKING:
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
+DATA_FILE = "data.json"
 CHECKPOINT_DIR = "checkpoints"
 LAST_CHECKPOINT = Path(CHECKPOINT_DIR) / "last.ckpt"
 BEST_CHECKPOINT = Path(CHECKPOINT_DIR) / "best.ckpt"
@@ -135,6 +138,82 @@ def is_finished(path: PathLike) -> bool:
     """
     p = Path(path)
     return (p / LAST_CHECKPOINT).is_file() and (p / METRICS_FILE).is_file()
+
+
+def data_record(root: PathLike, manifest: dict[str, Any]) -> dict[str, Any]:
+    """What a run trains on, for `DATA_FILE`.
+
+    The folder, its rows' input timing and the fingerprint of its train and val episodes
+    (`ustar.data.episodes.fit_fingerprint`).
+    """
+    from ustar.data.episodes import fit_fingerprint, input_timing_of
+
+    return {"root": str(root), "input_timing": input_timing_of(manifest),
+            "fit_sha256": fit_fingerprint(manifest)}
+
+
+def read_data_record(run_dir: PathLike) -> dict[str, Any] | None:
+    """A run's `DATA_FILE`, or None for a run trained before runs wrote one."""
+    path = Path(run_dir) / DATA_FILE
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise RunError(f"{path}: not valid JSON ({err}); restore it from the run's "
+                       "backup or retrain the run") from None
+    if not isinstance(record, dict) or not {"input_timing", "fit_sha256"} <= set(record):
+        raise RunError(f"{path}: not a data record (keys input_timing, fit_sha256); "
+                       "restore it from the run's backup or retrain the run")
+    return record
+
+
+def check_trained_data(run_dir: PathLike, own_root: PathLike,
+                       scored: tuple[PathLike, dict[str, Any]] | None = None) -> str:
+    """Refuse data a run would be scored or calibrated on wrongly.
+
+    That is: data it would read one sample out of step, or its own dataset folder
+    regenerated since it trained there (its calibration fits on the val episodes).
+    `own_root` is the run's ``data.root`` (its val episodes calibrate it); `scored` the
+    folder and manifest it is scored on. Returns the timing the run trained with, or
+    ``"unrecorded"`` for a run older than `DATA_FILE` (checked for nothing, logged).
+
+    Raises:
+        DatasetError: the own folder's train/val episodes differ from the recorded ones,
+            or the scored folder's rows fly another step than the run's did.
+    """
+    from ustar.data.episodes import (
+        MANIFEST,
+        DatasetError,
+        fit_fingerprint,
+        input_timing_of,
+        read_manifest,
+    )
+
+    record = read_data_record(run_dir)
+    if record is None:
+        import logging
+
+        logging.getLogger(__name__).warning(
+            "%s records no %s (trained before runs recorded their data): its data's input "
+            "timing and checksums cannot be checked", run_dir, DATA_FILE)
+        return "unrecorded"
+    own = Path(own_root) / MANIFEST
+    if own.is_file() and fit_fingerprint(read_manifest(own_root)) != record["fit_sha256"]:
+        raise DatasetError(
+            f"{own_root} has other train/val episodes than run {run_dir} trained on "
+            "(regenerated or changed since): its calibration and own-data scores would "
+            "come from data it never saw; restore the folder it trained on, or retrain")
+    if scored is not None:
+        root, manifest = scored
+        timing, trained = input_timing_of(manifest), record["input_timing"]
+        if timing is not None and trained is not None and timing != trained:
+            raise DatasetError(
+                f"run {run_dir} trained on rows whose inputs fly {trained!r}, {root} holds "
+                f"rows whose inputs fly {timing!r}: every step would be scored one sample "
+                "out of step; score it on data generated with its timing, or retrain it on "
+                f"{root}")
+    return str(record["input_timing"] or "as logged")
 
 
 def run_folder(path: PathLike) -> Path:

@@ -37,6 +37,7 @@ from ustar.cli.app import (
 )
 from ustar.data.datamodule import FlightDataModule, on_device_problem
 from ustar.data.episodes import (
+    DatasetError,
     atomic_write_json,
     atomic_write_text,
     is_from_manifest,
@@ -44,6 +45,7 @@ from ustar.data.episodes import (
 )
 from ustar.data.own import check_source, split_folder
 from ustar.errors import ConfigError, user_error_in
+from ustar.eval.run import evaluate_run  # up front: a checkout changed mid-run fails at start
 from ustar.lit.dynamics import DynamicsModule
 from ustar.models.predictor import resolve_history_frame
 from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
@@ -266,6 +268,19 @@ def check_resume_matches(state: dict[str, Any], resume: Path, cfg: DictConfig) -
     raise ConfigError(f"ckpt_path={cfg.ckpt_path} is a checkpoint of "
                       f"{theirs or 'another network'}, but this run is {cfg.name} (model.net "
                       f"differs in {keys}); {fix}, or train {cfg.name} without ckpt_path")
+
+
+def check_resume_data(resume: Path, cfg: DictConfig, trained_on: dict[str, Any]) -> None:
+    """Refuse to resume `resume` on other train/val episodes than it began on.
+
+    Checked where its run recorded them (`ustar.runs.DATA_FILE`).
+    """
+    began = runs.read_data_record(runs.run_folder(resume.parent))
+    if began is None or began["fit_sha256"] == trained_on["fit_sha256"]:
+        return
+    raise DatasetError(f"ckpt_path={cfg.ckpt_path} began on other train/val episodes "
+                       f"({began.get('root')}) than {cfg.data.root} holds now: resume it on "
+                       "the data it began on, or train without ckpt_path")
 
 
 def check_dataset_config(cfg: DictConfig) -> None:
@@ -549,7 +564,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         module.net.physics.compiled = True
     datamodule.prepare_data()
     datamodule.setup("fit")
-    assert datamodule.stats is not None
+    assert datamodule.stats is not None and datamodule.dataset is not None
+    trained_on = runs.data_record(cfg.data.root, datamodule.dataset.manifest)
+    if plan.resume is not None:
+        check_resume_data(plan.resume, cfg, trained_on)
+    atomic_write_json(out / runs.DATA_FILE, trained_on)  # eval.py checks its data against it
     module.net.norm.set(datamodule.stats)
     if plan.init is not None:
         log.info("starting from the weights of %s", plan.init)
@@ -619,8 +638,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     atomic_write_json(out / runs.METRICS_FILE, metrics)
     log.info("metrics written to %s", out / runs.METRICS_FILE)
     if cfg.eval:  # the full evaluation protocol (SPEC §4) into RUN_DIR/eval/
-        from ustar.eval.run import evaluate_run
-
         evaluated = evaluate_run(out, to_plain(cfg.evaluation),
                                  progress=bool(cfg.trainer.get("enable_progress_bar", True)))
         metrics.update(evaluated)  # the protocol's values (every window) win

@@ -32,6 +32,10 @@ FORMAT = "ustar-dataset/1"
 #: step k -> k+1 (`ustar.data.generation.sim._fly`). Folders generated before 2026-12-22 lack
 #: it: their rows' inputs flew the step after (JSBSim integrates before it reads them).
 INPUT_TIMING_KEY, INPUT_TIMING = "input_timing", "row k flies k -> k+1"
+#: What a generated folder without `INPUT_TIMING_KEY` holds (generated before 2026-12-22).
+LATE_INPUT_TIMING = "row k flies k+1 -> k+2"
+#: The subsets a model is fitted on and selected with (train) and calibrated on (val).
+FIT_SUBSETS = ("train", "val")
 
 APPLIED_NAMES = tuple(f"{c}_applied" for c in CONTROL_NAMES)
 OBS_NAMES = tuple(f"obs_{s}" for s in STATE_NAMES)
@@ -342,6 +346,27 @@ def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
                 for d in config_diff(old.get(k, "<absent>"), new.get(k, "<absent>"),
                                      f"{prefix}{k}.")]
     return [] if old == new else [f"{prefix[:-1]}: {old!r} -> {new!r}"]
+
+
+def input_timing_of(manifest: dict[str, Any]) -> str | None:
+    """Which step a generated folder's row inputs fly; None for recorded flights.
+
+    Own flights and PX4 logs (manifests with a ``kind``) hold the inputs as they were
+    logged, so there is nothing to compare.
+    """
+    if "kind" in manifest:
+        return None
+    return str(manifest.get(INPUT_TIMING_KEY, LATE_INPUT_TIMING))
+
+
+def fit_fingerprint(manifest: dict[str, Any]) -> str:
+    """SHA-256 over the train and val episodes' files and checksums in a manifest.
+
+    Equal exactly when a folder holds the episodes a model was fitted and calibrated on.
+    """
+    rows = sorted((str(e["subset"]), str(e["file"]), str(e["sha256"]))
+                  for e in manifest["episodes"] if e["subset"] in FIT_SUBSETS)
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
 
 
 def check_input_timing(root: str | os.PathLike[str], manifest: dict[str, Any]) -> None:

@@ -37,6 +37,7 @@ from ustar.data.episodes import (
     atomic_write_json,
     atomic_write_text,
     load_dataset,
+    read_manifest,
     sha256_file,
 )
 from ustar.errors import UserError
@@ -56,7 +57,7 @@ from ustar.eval.rollout_uncertainty import (
     write_rollout_figures,
 )
 from ustar.provenance import code_provenance
-from ustar.runs import find_runs, is_run_folder, load_run
+from ustar.runs import check_trained_data, find_runs, is_run_folder, load_run
 
 log = logging.getLogger(__name__)
 
@@ -133,6 +134,9 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
     own_root = Path(str(cfgs[0].data.root)).resolve()
     root = Path(data_root).resolve() if data_root is not None else own_root
     wanted = list(subsets or settings["subsets"])
+    scored = (root, read_manifest(root))
+    for f in folders:  # before any work: each member's data as it trained on it
+        check_trained_data(f, own_root, scored)
     base = Path(sweep_dir) / (ENSEMBLE_DIR if root == own_root else f"{ENSEMBLE_DIR}_{root.name}")
     out = Path(out_dir) if out_dir is not None else (
         base / ("subset=" + "+".join(wanted)) if subsets else base)

@@ -30,7 +30,7 @@ from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
 from ustar.provenance import code_provenance
-from ustar.runs import CONFIG_FILE, EVAL_DIR, load_run, run_folder
+from ustar.runs import CONFIG_FILE, EVAL_DIR, check_trained_data, load_run, run_folder
 from ustar.utils.build import to_plain
 
 log = logging.getLogger(__name__)
@@ -100,6 +100,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     if subsets is None and "split" in cfg.data and _same_path(root, cfg.data.root):
         wanted = ["test"]  # own flights (ustar.data.own): the OOD subsets are JSBSim's
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
+    trained_timing = check_trained_data(run_dir, cfg.data.root, (root, dataset.manifest))
     history = int(cfg.data.history)
     # the input modes (ustar.data.inputs): the run's own unless evaluation.inputs says
     # otherwise; the result is labelled with both, never a silent mismatch
@@ -120,7 +121,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
                                "run/checkpoint": str(ckpt), "data/root": str(root),
                                "data/seed": dataset.manifest.get("seed"),
-                               "data/own_dataset": own, **ev.metrics(), **code_provenance()}
+                               "data/own_dataset": own, "data/trained_input_timing": trained_timing,
+                               **ev.metrics(), **code_provenance()}
     for s in settings["diagnostic_subsets"]:  # ood_noise: a control, or a robustness test
         metrics[f"inputs/role/{s}"] = "robustness" if ev.modes.states == "observed" else (
             "control")
