@@ -2,7 +2,9 @@
 
 Horizontal position errors are taken in the heading frame of the window's current sample
 (ahead, right), like the increments the scales were fitted on, so no loss depends on which
-way the aircraft points (SPEC §2).
+way the aircraft points (SPEC §2). The exception is ``nll``: the variance head gives one std
+per NED axis, so it scores NED errors against NED stds (the heading-frame scale only sets
+the units of its log-std term).
 
 - one-step terms (``mse``, ``nll``) use the one-step increment scale ``delta_std``: every
   state's next-step error then counts alike, whatever its range;

@@ -2,9 +2,11 @@
 
 One operator for predicted and clean sequences alike: second-order central differences
 inside, first-order one-sided differences at the two ends (`numpy.gradient` /
-`torch.gradient` with ``edge_order=1``), after unwrapping the angle channels (psi by
-default), so a heading crossing ±π gives its true rate instead of a ±2π/dt spike.
-Works on numpy arrays and torch tensors alike (same type out as in).
+`torch.gradient` with ``edge_order=1``). `state_derivatives` (the metric) unwraps the angle
+channels first (psi by default), so a heading crossing ±π gives its true rate instead of a
+±2π/dt spike; `finite_difference` differences what it is given (the training loss's
+``deriv`` term: the dataset's psi is stored unwrapped, SPEC §1.1). Works on numpy arrays and
+torch tensors alike (same type out as in).
 """
 
 from __future__ import annotations
