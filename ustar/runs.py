@@ -168,26 +168,21 @@ def read_data_record(run_dir: PathLike) -> dict[str, Any] | None:
     return record
 
 
-def check_trained_data(run_dir: PathLike, own_root: PathLike,
-                       scored: tuple[PathLike, dict[str, Any]] | None = None) -> str:
-    """Refuse data a run would be scored or calibrated on wrongly.
+def check_scored_data(run_dir: PathLike, root: PathLike, manifest: dict[str, Any]) -> str:
+    """Refuse to score a run on rows whose inputs fly another step than its training data's.
 
-    That is: data it would read one sample out of step, or its own dataset folder
-    regenerated since it trained there (its calibration fits on the val episodes).
-    `own_root` is the run's ``data.root`` (its val episodes calibrate it); `scored` the
-    folder and manifest it is scored on. Returns the timing the run trained with, or
-    ``"unrecorded"`` for a run older than `DATA_FILE` (checked for nothing, logged).
+    `root` and `manifest`: the folder scored. Returns the timing the run trained with
+    (``"as logged"`` for recorded flights), or ``"unrecorded"`` for a run older than
+    `DATA_FILE` (nothing checked; a warning says so).
 
     Raises:
-        DatasetError: the own folder's train/val episodes differ from the recorded ones,
-            or the scored folder's rows fly another step than the run's did.
+        DatasetError: the timings differ (both known), with the command that fixes it.
     """
     from ustar.data.episodes import (
-        MANIFEST,
+        LATE_INPUT_TIMING,
         DatasetError,
-        fit_fingerprint,
         input_timing_of,
-        read_manifest,
+        regenerate_hint,
     )
 
     record = read_data_record(run_dir)
@@ -198,22 +193,37 @@ def check_trained_data(run_dir: PathLike, own_root: PathLike,
             "%s records no %s (trained before runs recorded their data): its data's input "
             "timing and checksums cannot be checked", run_dir, DATA_FILE)
         return "unrecorded"
-    own = Path(own_root) / MANIFEST
-    if own.is_file() and fit_fingerprint(read_manifest(own_root)) != record["fit_sha256"]:
+    timing, trained = input_timing_of(manifest), record["input_timing"]
+    if timing is not None and trained is not None and timing != trained:
+        fix = (f"regenerate it ({regenerate_hint(root, manifest)})" if timing == LATE_INPUT_TIMING
+               else f"score it on data generated with its timing, or retrain it on {root}")
+        raise DatasetError(
+            f"run {run_dir} trained on rows whose inputs fly {trained!r}, {root} holds rows "
+            f"whose inputs fly {timing!r}: every step would be scored one sample out of "
+            f"step; {fix}")
+    return str(trained or "as logged")
+
+
+def check_own_data(run_dir: PathLike, own_root: PathLike, use: str) -> None:
+    """Refuse to use a run's own dataset folder if it now holds other train/val episodes.
+
+    Called where the folder is read (`use` says for what: its val episodes calibrate the
+    run, its test episodes are scored as the run's own). Nothing to check for a run older
+    than `DATA_FILE` or a folder that is gone.
+
+    Raises:
+        DatasetError: regenerated or changed since the run trained there.
+    """
+    from ustar.data.episodes import MANIFEST, DatasetError, fit_fingerprint, read_manifest
+
+    record = read_data_record(run_dir)
+    if record is None or not (Path(own_root) / MANIFEST).is_file():
+        return
+    if fit_fingerprint(read_manifest(own_root)) != record["fit_sha256"]:
         raise DatasetError(
             f"{own_root} has other train/val episodes than run {run_dir} trained on "
-            "(regenerated or changed since): its calibration and own-data scores would "
-            "come from data it never saw; restore the folder it trained on, or retrain")
-    if scored is not None:
-        root, manifest = scored
-        timing, trained = input_timing_of(manifest), record["input_timing"]
-        if timing is not None and trained is not None and timing != trained:
-            raise DatasetError(
-                f"run {run_dir} trained on rows whose inputs fly {trained!r}, {root} holds "
-                f"rows whose inputs fly {timing!r}: every step would be scored one sample "
-                "out of step; score it on data generated with its timing, or retrain it on "
-                f"{root}")
-    return str(record["input_timing"] or "as logged")
+            f"(regenerated or changed since), so {use} would come from data it never saw; "
+            "restore the folder it trained on, or retrain the run")
 
 
 def run_folder(path: PathLike) -> Path:

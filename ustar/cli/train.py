@@ -276,7 +276,11 @@ def check_resume_data(resume: Path, cfg: DictConfig, trained_on: dict[str, Any])
     Checked where its run recorded them (`ustar.runs.DATA_FILE`).
     """
     began = runs.read_data_record(runs.run_folder(resume.parent))
-    if began is None or began["fit_sha256"] == trained_on["fit_sha256"]:
+    if began is None:
+        log.warning("%s's run records no %s (older than the record): resuming without "
+                    "checking that it began on these train/val episodes", resume, runs.DATA_FILE)
+        return
+    if began["fit_sha256"] == trained_on["fit_sha256"]:
         return
     raise DatasetError(f"ckpt_path={cfg.ckpt_path} began on other train/val episodes "
                        f"({began.get('root')}) than {cfg.data.root} holds now: resume it on "
@@ -554,7 +558,6 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     schedule = plan.schedule
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
     threads = thread_count(cfg.get("torch_threads"))
     torch.set_num_threads(threads)
     L.seed_everything(int(cfg.seed), workers=True)
@@ -568,6 +571,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     trained_on = runs.data_record(cfg.data.root, datamodule.dataset.manifest)
     if plan.resume is not None:
         check_resume_data(plan.resume, cfg, trained_on)
+    # written once the data is checked: a refused resume leaves the folder as it was
+    atomic_write_text(out / runs.CONFIG_FILE, OmegaConf.to_yaml(cfg, resolve=True))
     atomic_write_json(out / runs.DATA_FILE, trained_on)  # eval.py checks its data against it
     module.net.norm.set(datamodule.stats)
     if plan.init is not None:

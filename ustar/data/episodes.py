@@ -352,19 +352,22 @@ def input_timing_of(manifest: dict[str, Any]) -> str | None:
     """Which step a generated folder's row inputs fly; None for recorded flights.
 
     Own flights and PX4 logs (manifests with a ``kind``) hold the inputs as they were
-    logged, so there is nothing to compare.
+    logged, so there is nothing to compare; a split (``ustar.data.own``) has its source's.
     """
+    if manifest.get("kind") == "split":  # a split of a folder: that folder's (if recorded)
+        return (manifest.get("source") or {}).get(INPUT_TIMING_KEY)
     if "kind" in manifest:
         return None
     return str(manifest.get(INPUT_TIMING_KEY, LATE_INPUT_TIMING))
 
 
 def fit_fingerprint(manifest: dict[str, Any]) -> str:
-    """SHA-256 over the train and val episodes' files and checksums in a manifest.
+    """SHA-256 over the train and val episodes' ids and checksums in a manifest.
 
-    Equal exactly when a folder holds the episodes a model was fitted and calibrated on.
+    Equal exactly when a folder holds the episodes a model was fitted and calibrated on,
+    wherever their files lie (a split names them relative to its own folder).
     """
-    rows = sorted((str(e["subset"]), str(e["file"]), str(e["sha256"]))
+    rows = sorted((str(e["subset"]), int(e["id"]), str(e["sha256"]))
                   for e in manifest["episodes"] if e["subset"] in FIT_SUBSETS)
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()
 

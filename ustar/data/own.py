@@ -27,12 +27,15 @@ from ustar.data.datamodule import FlightDataModule
 from ustar.data.episodes import (
     COLUMNS,
     FORMAT,
+    INPUT_TIMING_KEY,
     MANIFEST,
     REQUIRED_COLUMNS,
     DatasetError,
     Episode,
     atomic_write_json,
+    check_input_timing,
     episode_file,
+    input_timing_of,
     nonfinite_problem,
     read_manifest,
     write_episode,
@@ -214,6 +217,8 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
     if manifest.get("kind") == "split":
         raise DatasetError(f"data.root={source} is itself a split; name the folder it was "
                            "drawn from")
+    if "kind" not in manifest:  # a generated folder: its rows' inputs must fly their own step
+        check_input_timing(source, manifest)
     known = list(dict.fromkeys(e["subset"] for e in manifest["episodes"]))
     unknown = [s for s in subsets if s not in known]
     if unknown:
@@ -225,13 +230,15 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
         raise DatasetError(f"data.root={source}: {len(unwritten)} episode(s) not written "
                            f"yet ({unwritten[:3]}); finish making the folder first")
     roles = split_episodes([e["id"] for e in entries], split)
+    timing = {} if input_timing_of(manifest) is None else {  # generated sources only
+        INPUT_TIMING_KEY: input_timing_of(manifest)}
     episodes = [{"id": e["id"], "subset": roles[e["id"]],
                  "file": os.path.relpath(source / e["file"], folder), "sha256": e["sha256"],
                  "params": {**(e.get("params") or {}), "source_subset": e["subset"]}}
                 for e in sorted(entries, key=lambda e: e["id"])]
     return {"format": FORMAT, "kind": "split", "subsets": list(ROLES),
             "source": {"root": os.path.relpath(source, folder), "subsets": list(subsets),
-                       "kind": manifest.get("kind")},
+                       "kind": manifest.get("kind"), **timing},
             "split": dict(split), "episodes": episodes, "config": None,
             "regenerate": f"repair the folder it splits ({source}), then train again"}
 
@@ -267,7 +274,10 @@ def write_split(source: str | os.PathLike[str], subsets: Sequence[str],
             old = json.loads(path.read_text())
         except (OSError, ValueError):
             old = None
-        if old == manifest:
+        # a split written before splits recorded their source's input timing is the same one
+        unrecorded = {**manifest, "source": {k: v for k, v in manifest["source"].items()
+                                             if k != INPUT_TIMING_KEY}}
+        if old in (manifest, unrecorded):
             return manifest
         raise DatasetError(f"{folder} holds another split of {source} (its episodes or the "
                            "split config changed since it was written); runs trained on it "

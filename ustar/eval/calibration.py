@@ -57,6 +57,7 @@ from ustar.data.episodes import atomic_write_json, load_dataset, sha256_file
 from ustar.data.inputs import InputModes, input_modes, require_observed
 from ustar.errors import UserError
 from ustar.metrics.functional import gaussian_z, nominal_levels
+from ustar.runs import check_own_data
 from ustar.utils.build import to_plain
 
 if TYPE_CHECKING:
@@ -403,6 +404,7 @@ def ensure_one_step(run_dir: str | Path, cfg: DictConfig, net: NextStatePredicto
             cal.one_step.factors(fit_levels(settings["uncertainty"]))
         return cal
     root = Path(str(cfg.data.root)).resolve()
+    check_own_data(run_dir, root, "its calibration (fitted on the val episodes)")
     val = load_dataset(root, [FIT_SUBSET], verify=bool(cfg.data.get("verify", True)))
     episodes = val.episodes(FIT_SUBSET)
     if modes.states == "observed":

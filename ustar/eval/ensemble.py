@@ -57,7 +57,7 @@ from ustar.eval.rollout_uncertainty import (
     write_rollout_figures,
 )
 from ustar.provenance import code_provenance
-from ustar.runs import check_trained_data, find_runs, is_run_folder, load_run
+from ustar.runs import check_own_data, check_scored_data, find_runs, is_run_folder, load_run
 
 log = logging.getLogger(__name__)
 
@@ -134,9 +134,10 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
     own_root = Path(str(cfgs[0].data.root)).resolve()
     root = Path(data_root).resolve() if data_root is not None else own_root
     wanted = list(subsets or settings["subsets"])
-    scored = (root, read_manifest(root))
-    for f in folders:  # before any work: each member's data as it trained on it
-        check_trained_data(f, own_root, scored)
+    manifest = read_manifest(root)  # before any work: each member's data as it trained on it
+    timings = sorted({check_scored_data(f, root, manifest) for f in folders})
+    for f in folders if root == own_root else ():
+        check_own_data(f, own_root, "its own-data scores")
     base = Path(sweep_dir) / (ENSEMBLE_DIR if root == own_root else f"{ENSEMBLE_DIR}_{root.name}")
     out = Path(out_dir) if out_dir is not None else (
         base / ("subset=" + "+".join(wanted)) if subsets else base)
@@ -173,6 +174,8 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
         cal_file = Path(sweep_dir) / ENSEMBLE_DIR / CALIBRATION_FILE  # own data's val, always
         fit = _load_fit(cal_file, identity, settings, refit=bool(c["refit"]))
         if fit is None:
+            for f in folders:
+                check_own_data(f, own_root, "its calibration (fitted on the val episodes)")
             val = load_dataset(own_root, [FIT_SUBSET],
                                verify=bool(cfgs[0].data.get("verify", True))).episodes(FIT_SUBSET)
             fit = fit_on_val(moments_of, val, history, dt, settings, {
@@ -191,7 +194,8 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
         "ensemble/seeds": ",".join(str(m["seed"]) for m in members),
         "ensemble/with_gaussian_head": float(sum(heads)),
         "rollout/source": f"seed ensemble of {len(nets)} {identity['variant']} runs",
-        "data/root": str(root), "data/own_dataset": root == own_root, **code_provenance(),
+        "data/root": str(root), "data/own_dataset": root == own_root,
+        "data/trained_input_timing": ",".join(timings), **code_provenance(),
         **ru.metrics}
     metrics = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                for k, v in metrics.items()}

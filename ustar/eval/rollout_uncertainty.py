@@ -59,6 +59,7 @@ from ustar.eval.multistart import Start, cut_diverged, start_batches, start_inpu
 from ustar.eval.multistart import check_settings as check_starts
 from ustar.metrics.functional import gaussian_z
 from ustar.models.rollout import NoVarianceHeadError, Predictor, sample_rollout
+from ustar.runs import check_own_data
 
 #: The disjoint groups the rollout calibration pools (the dynamic group is velocity + rates).
 FIT_GROUPS = ("velocity", "rates", "attitude", "position")
@@ -461,6 +462,7 @@ def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
                         float(settings["rollout_uncertainty"]["coverage"]))  # refuse misfits
         else:
             root = Path(str(cfg.data.root)).resolve()
+            check_own_data(run_dir, root, "its rollout calibration (fitted on the val episodes)")
             val = load_dataset(root, [FIT_SUBSET], verify=bool(cfg.data.get("verify", True)))
             episodes = val.episodes(FIT_SUBSET)
             r = settings["rollout_uncertainty"]

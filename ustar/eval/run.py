@@ -23,14 +23,21 @@ from typing import Any
 from tqdm import tqdm
 
 from ustar.channels import STATE_NAMES
-from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset
+from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset, read_manifest
 from ustar.data.inputs import evaluation_inputs, require_observed
 from ustar.eval.calibration import check_settings, ensure_one_step
 from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
 from ustar.provenance import code_provenance
-from ustar.runs import CONFIG_FILE, EVAL_DIR, check_trained_data, load_run, run_folder
+from ustar.runs import (
+    CONFIG_FILE,
+    EVAL_DIR,
+    check_own_data,
+    check_scored_data,
+    load_run,
+    run_folder,
+)
 from ustar.utils.build import to_plain
 
 log = logging.getLogger(__name__)
@@ -99,8 +106,10 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     wanted = list(subsets or settings["subsets"])
     if subsets is None and "split" in cfg.data and _same_path(root, cfg.data.root):
         wanted = ["test"]  # own flights (ustar.data.own): the OOD subsets are JSBSim's
+    trained_timing = check_scored_data(run_dir, root, read_manifest(root))
+    if _same_path(root, cfg.data.root):
+        check_own_data(run_dir, root, "its own-data scores")
     dataset = load_dataset(root, wanted, verify=bool(cfg.data.get("verify", True)))
-    trained_timing = check_trained_data(run_dir, cfg.data.root, (root, dataset.manifest))
     history = int(cfg.data.history)
     # the input modes (ustar.data.inputs): the run's own unless evaluation.inputs says
     # otherwise; the result is labelled with both, never a silent mismatch
