@@ -150,6 +150,14 @@ def cut_checkpoint(paths: dict[str, Path]) -> None:
     ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])
 
 
+def late_copy(paths: dict[str, Path]) -> None:
+    """The tiny dataset as the generator wrote it before 2026-12-22 (no input timing)."""
+    shutil.copytree(paths["tiny"], paths["tmp"] / "late")
+    manifest = json.loads((paths["tmp"] / "late" / "manifest.json").read_text())
+    del manifest["input_timing"]
+    (paths["tmp"] / "late" / "manifest.json").write_text(json.dumps(manifest))
+
+
 def foreign_root(paths: dict[str, Path]) -> None:
     """A user's folder that is not a conversion, and a log to convert into it."""
     (paths["tmp"] / "in").mkdir()
@@ -193,6 +201,10 @@ RUN_CASES: list[Case] = [
          (p["tmp"] / "r" / "checkpoints" / "last.ckpt").unlink()),
     Case("eval_unknown_subset", (*EVAL, "run={run}", "subset=nope"), "unknown subsets ['nope']",
          unchanged=("{run}",)),
+    Case("eval_on_rows_of_another_input_timing",
+         (*EVAL, "run={run}", "data=jsbsim_c172", "data.root={tmp}/late"),
+         "every step would be scored one sample out of step; regenerate it",
+         unchanged=("{run}", "{tmp}/late"), setup=late_copy, needs_run=True),
     Case("eval_bad_aggregate_folder", (*EVAL, "aggregate={tmp}/nope"), "is not a folder"),
     Case("eval_checkpoint_naming_shutil_copyfile", (*EVAL, "run={tmp}/evil"),
          "_target_='shutil.copyfile'", unchanged=("{tmp}/copied.txt",), setup=hostile_run),
