@@ -9,7 +9,10 @@ below 0 is marked "wins", both above 0 "loses".
     python docs/results_data/against_e1.py SUMMARY --variants E5s --baseline E5 --reference
 
 ``--reference``: the differences against the aggregate's reference variant (E5; summary.csv's
-``mean_diff`` columns) instead of its baseline (E1; the ``base_`` columns).
+``mean_diff`` columns) instead of its baseline (E1; the ``base_`` columns). ``--compact``: one
+row per variant and one column per metric, each cell the difference and its verdict ("wins"
+or "loses" when both intervals exclude 0; "wins on seeds" / "loses on seeds" when only the
+seed interval does), the intervals left to summary.md.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ def main() -> None:
     ap.add_argument("--baseline", default="E1", help="the variant named in the table")
     ap.add_argument("--reference", action="store_true",
                     help="read the differences against the reference (E5), not the baseline")
+    ap.add_argument("--compact", action="store_true",
+                    help="variants as rows, each cell the difference and its verdict")
     a = ap.parse_args()
     rows = list(csv.DictReader(a.summary.open()))
     value = {(r["variant"], r["metric"]): r for r in rows}
@@ -41,6 +46,30 @@ def main() -> None:
     def num(r: dict, k: str) -> float:
         return float(r[k]) if r.get(k) not in (None, "", "nan") else float("nan")
 
+    p = "" if a.reference else "base_"
+    if a.compact:
+        shown = [m for m in metrics if any((v, m) in value for v in a.variants)
+                 and not all(math.isnan(num(value[(v, m)], f"{p}mean_diff"))
+                             for v in a.variants if (v, m) in value)]
+        print(f"| variant - {a.baseline} | "
+              + " | ".join(m.removeprefix("test/") for m in shown) + " |")
+        print("|---|" + "---|" * len(shown))
+        for v in a.variants:
+            cells = []
+            for m in shown:
+                r = value.get((v, m))
+                d = float("nan") if r is None else num(r, f"{p}mean_diff")
+                if math.isnan(d):
+                    cells.append("–")
+                    continue
+                lo, hi = num(r, f"{p}diff_ci_low"), num(r, f"{p}diff_ci_high")
+                blo, bhi = num(r, f"{p}diff_boot_low"), num(r, f"{p}diff_boot_high")
+                word = ("**wins**" if hi < 0 and bhi < 0 else "**loses**" if lo > 0 and blo > 0
+                        else "wins on seeds" if hi < 0 else "loses on seeds" if lo > 0
+                        else "tie")
+                cells.append(f"{d:+.3g} {word}")
+            print(f"| {v} | " + " | ".join(cells) + " |")
+        return
     head = [f"{a.baseline}"] + [f"{v} mean" for v in a.variants] + [
         f"{v} - {a.baseline} [seed t] [episodes]" for v in a.variants]
     print("| metric (test) | " + " | ".join(head) + " |")
@@ -54,7 +83,6 @@ def main() -> None:
         for v in a.variants:
             r = value.get((v, m))
             cells.append(fmt(num(r, "mean")) if r else "–")
-            p = "" if a.reference else "base_"
             if r is None or math.isnan(num(r, f"{p}mean_diff")):
                 diffs.append("–")
                 continue
