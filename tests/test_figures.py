@@ -184,3 +184,17 @@ def test_variant_bars_are_linear_and_an_outlier_is_cut(tmp_path: Path):
     fig = F.plot_variant_comparison(tmp_path / "g.png", VARIANTS, {"20 s RMSE": values},
                                     outlier_ratio=None)
     assert fig.axes[0].get_ylim()[1] >= 1.8
+
+
+def test_seed_intervals_cut_a_far_off_variant(tmp_path: Path) -> None:
+    """Fig. 14: one variant 30x off (E6) leaves the others readable, its value printed."""
+    mean = np.array([0.25, 0.26, 0.28, 7.5])
+    fig = F.plot_seed_intervals(tmp_path / "f14.png", VARIANTS,
+                                {"20 s RMSE": (mean, mean - 0.02, mean + 0.02)})
+    ax = fig.axes[0]
+    assert 0.30 < ax.get_ylim()[1] < 1.0  # the three close variants' intervals fill the panel
+    assert any("7.5 \u2191" in t.get_text() for t in ax.texts)
+    whole = F.plot_seed_intervals(tmp_path / "f14b.png", VARIANTS,
+                                  {"20 s RMSE": (mean, mean - 0.02, mean + 0.02)},
+                                  outlier_ratio=None)
+    assert whole.axes[0].get_ylim()[1] > 7.5 and not whole.axes[0].texts

@@ -512,8 +512,13 @@ def plot_gate_heatmap(path: PathLike, t: np.ndarray, gate: np.ndarray,
 def plot_seed_intervals(path: PathLike, variants: Sequence[str],
                         panels: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
                         units: Mapping[str, str] | None = None,
-                        title: str = "Seed means with t intervals") -> Figure:
+                        title: str = "Seed means with t intervals",
+                        outlier_ratio: float | None = 3.0) -> Figure:
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
+
+    As in `plot_variant_comparison`, a panel's scale stops at `outlier_ratio` times the
+    median of its means, so that one variant far off (E6) does not squeeze the others; a
+    mean above it is drawn at the top edge with its value and an arrow.
 
     Args:
         path: the PNG written.
@@ -521,6 +526,8 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
         panels: ``{metric: (mean, ci_low, ci_high)}``, each (V,).
         units: ``{metric: unit}`` for the y labels.
         title: the figure title.
+        outlier_ratio: means above this multiple of their panel's median are cut (None:
+            every interval in full).
     """
     if not panels:
         raise ValueError("plot_seed_intervals needs at least one metric")
@@ -533,6 +540,16 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
         if not m.size == lo.size == hi.size == len(variants):
             raise ValueError(f"metric {name!r} needs {len(variants)} means and bounds")
         ax.errorbar(x, m, yerr=np.vstack([m - lo, hi - m]), fmt="o", capsize=4)
+        finite = m[np.isfinite(m)]
+        cap = outlier_ratio * float(np.median(finite)) if (
+            outlier_ratio is not None and finite.size > 2 and np.median(finite) > 0) else None
+        if cap is not None and np.nanmax(hi) > cap:
+            top = max(cap, float(np.nanmax(np.where(m <= cap, hi, np.nan), initial=0.0)))
+            ax.set_ylim(top=top * 1.1)
+            for i in np.flatnonzero(m > top * 1.1):  # off the scale: its value at the edge
+                ax.annotate(f"{m[i]:.3g} \u2191", (x[i], top * 1.05), ha="center", va="top",
+                            fontsize=7, bbox={"boxstyle": "round,pad=0.2", "fc": "white",
+                                              "ec": "none"})
         ax.set_xticks(x, list(variants), fontsize=8)
         ax.set_title(name, fontsize=9)
         unit = units.get(name)

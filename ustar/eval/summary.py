@@ -225,6 +225,8 @@ def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[
             if value is not None and math.isfinite(value.mean):
                 ax.axhline(value.mean, ls="--", lw=1.2, color=f"C{i + 1}",
                            label=f"{v} (deterministic)")
+                if value.mean > ax.get_ylim()[1]:  # a cut scale still shows the prior
+                    ax.set_ylim(top=value.mean * 1.1)
                 drawn = True
         if drawn:
             ax.legend(fontsize=8, loc="best")
