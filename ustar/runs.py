@@ -21,6 +21,7 @@ into hidden directories (Hydra's ``.hydra/config.yaml`` is a copy of the same co
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import re
@@ -54,6 +55,8 @@ EVAL_DIR = "eval"
 EVAL_METRICS = Path(EVAL_DIR) / METRICS_FILE
 
 PathLike = str | os.PathLike[str]
+
+log = logging.getLogger(__name__)
 
 
 class RunError(UserError):
@@ -187,9 +190,7 @@ def check_scored_data(run_dir: PathLike, root: PathLike, manifest: dict[str, Any
 
     record = read_data_record(run_dir)
     if record is None:
-        import logging
-
-        logging.getLogger(__name__).warning(
+        log.warning(
             "%s records no %s (trained before runs recorded their data): its data's input "
             "timing and checksums cannot be checked", run_dir, DATA_FILE)
         return "unrecorded"

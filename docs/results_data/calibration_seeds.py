@@ -12,11 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
 from pathlib import Path
 
-from scipy import stats
+from ustar.eval.stats import seed_summary
 
 GROUPS = ("dynamic", "velocity", "rates", "attitude", "position")
 SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay")
@@ -27,9 +25,8 @@ def cell(values: list[float]) -> str:
     """Mean ± SD [t interval], three decimals; the mean alone for one value."""
     if len(values) < 2:
         return f"{values[0]:.3f}" if values else "–"
-    mean, sd = statistics.fmean(values), statistics.stdev(values)
-    half = stats.t.ppf(0.975, len(values) - 1) * sd / math.sqrt(len(values))
-    return f"{mean:.3f} ± {sd:.3f} [{mean - half:.3f}, {mean + half:.3f}]"
+    x = seed_summary(values)
+    return f"{x.mean:.3f} ± {x.sd:.3f} [{x.ci_low:.3f}, {x.ci_high:.3f}]"
 
 
 def main() -> None:

@@ -230,15 +230,15 @@ def split_manifest(source: str | os.PathLike[str], subsets: Sequence[str],
         raise DatasetError(f"data.root={source}: {len(unwritten)} episode(s) not written "
                            f"yet ({unwritten[:3]}); finish making the folder first")
     roles = split_episodes([e["id"] for e in entries], split)
-    timing = {} if input_timing_of(manifest) is None else {  # generated sources only
-        INPUT_TIMING_KEY: input_timing_of(manifest)}
+    timing = input_timing_of(manifest)  # None for recorded flights: nothing to record
     episodes = [{"id": e["id"], "subset": roles[e["id"]],
                  "file": os.path.relpath(source / e["file"], folder), "sha256": e["sha256"],
                  "params": {**(e.get("params") or {}), "source_subset": e["subset"]}}
                 for e in sorted(entries, key=lambda e: e["id"])]
     return {"format": FORMAT, "kind": "split", "subsets": list(ROLES),
             "source": {"root": os.path.relpath(source, folder), "subsets": list(subsets),
-                       "kind": manifest.get("kind"), **timing},
+                       "kind": manifest.get("kind"),
+                       **({} if timing is None else {INPUT_TIMING_KEY: timing})},
             "split": dict(split), "episodes": episodes, "config": None,
             "regenerate": f"repair the folder it splits ({source}), then train again"}
 

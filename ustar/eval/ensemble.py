@@ -136,8 +136,9 @@ def evaluate_ensemble(sweep_dir: str | Path, settings: dict[str, Any],
     wanted = list(subsets or settings["subsets"])
     manifest = read_manifest(root)  # before any work: each member's data as it trained on it
     timings = sorted({check_scored_data(f, root, manifest) for f in folders})
-    for f in folders if root == own_root else ():
-        check_own_data(f, own_root, "its own-data scores")
+    if root == own_root:
+        for f in folders:
+            check_own_data(f, own_root, "its own-data scores")
     base = Path(sweep_dir) / (ENSEMBLE_DIR if root == own_root else f"{ENSEMBLE_DIR}_{root.name}")
     out = Path(out_dir) if out_dir is not None else (
         base / ("subset=" + "+".join(wanted)) if subsets else base)

@@ -46,6 +46,10 @@ PathLike = str | os.PathLike[str]
 TRUTH, ONE_STEP, ROLLOUT = "black", "tab:blue", "tab:red"
 
 
+#: Figures 12 and 14 stop a panel's scale at this multiple of its median value, so that one
+#: variant far off (E1, E6) does not flatten the ones that compete; its value is printed.
+OUTLIER_RATIO = 3.0
+
 def save_figure(fig: Figure, path: PathLike, dpi: int = 120) -> Path:
     """Save `fig` as PNG atomically: a reader never sees a half-written file."""
     target = Path(path)
@@ -418,7 +422,7 @@ def plot_variant_comparison(path: PathLike, variants: Sequence[str],
                             runtime_ms: np.ndarray | None = None,
                             labels: Sequence[str] | None = None,
                             units: Mapping[str, str] | None = None,
-                            outlier_ratio: float | None = 3.0,
+                            outlier_ratio: float | None = OUTLIER_RATIO,
                             title: str = "Variant comparison") -> Figure:
     r"""Fig. 12: one bar panel per metric, plus a runtime panel; linear axes from zero.
 
@@ -513,7 +517,7 @@ def plot_seed_intervals(path: PathLike, variants: Sequence[str],
                         panels: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
                         units: Mapping[str, str] | None = None,
                         title: str = "Seed means with t intervals",
-                        outlier_ratio: float | None = 3.0) -> Figure:
+                        outlier_ratio: float | None = OUTLIER_RATIO) -> Figure:
     """Fig. 14: per metric, the seed mean of each variant with its t interval as error bar.
 
     As in `plot_variant_comparison`, a panel's scale stops at `outlier_ratio` times the
