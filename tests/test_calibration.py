@@ -151,6 +151,36 @@ def test_one_step_metrics_report_raw_and_calibrated_per_group(unc) -> None:
     assert m10["test/picp95_cal/rates"] == m["test/picp95_cal/rates"]
 
 
+def test_each_episode_has_raw_and_calibrated_coverage_per_group(unc) -> None:
+    """per_episode.csv's coverage columns (the aggregate's episode bootstrap of picp95_cal).
+
+    Over equal-length episodes their mean is the subset's pooled value, raw and calibrated.
+    """
+    from types import SimpleNamespace
+
+    from ustar.eval.evaluate import coverage_rows
+
+    err, std, ep = gaussian_errors(8_000, 8, seed=5)
+    cal = fit_one_step(err, std, ep, "scale", fit_levels(unc), 1e-6)
+    target = np.zeros_like(err)
+    pooled = one_step_metrics({"mean": err, "std": std, "target": target},
+                              np.zeros(len(STATE_NAMES)), np.ones(len(STATE_NAMES)), unc,
+                              "test/", cal)[0]
+    results = [SimpleNamespace(row={}) for _ in range(8)]
+    split = {"err": np.split(err, 8), "std": np.split(std, 8)}
+    coverage_rows(results, split, np.full(len(STATE_NAMES), 3.0), unc, cal)
+    for key in ("picp95", "picp90", "picp95_cal", "picp90_cal",
+                *(f"picp95{c}/{g}" for c in ("", "_cal") for g in UNCERTAINTY_GROUPS)):
+        per_episode = [r.row[key] for r in results]
+        assert np.mean(per_episode) == pytest.approx(pooled[f"test/{key}"], abs=1e-12), key
+    # the calibration moves the under-covered position group up, the over-covered velocity down
+    assert results[0].row["picp95_cal/position"] > results[0].row["picp95/position"]
+    assert results[0].row["picp95_cal/velocity"] < results[0].row["picp95/velocity"]
+    raw_only = [SimpleNamespace(row={}) for _ in range(8)]
+    coverage_rows(raw_only, split, np.ones(len(STATE_NAMES)), unc)
+    assert not any("_cal" in k for k in raw_only[0].row)
+
+
 def _eval(run_dir: Path, *overrides: str) -> dict:
     """``python eval.py run=RUN_DIR ...`` in process (its `main_eval`), lean settings."""
     from hydra import compose, initialize_config_dir
@@ -201,6 +231,8 @@ def test_run_is_calibrated_on_val_only_and_eval_applies_or_refits(cfg, tiny_root
     assert "## One-step uncertainty, calibrated (Table 8, calibrated half)" in report
     assert "fig11_reliability_groups_test.png" in report
     assert f"Dataset: `{tiny_root}` (manifest seed" in report
+    header = (run_dir / "eval/per_episode.csv").read_text().splitlines()[0].split(",")
+    assert {"picp95", "picp95_cal", "picp95/dynamic", "picp95_cal/dynamic"} <= set(header)
     rows = (run_dir / "eval/reliability_groups.csv").read_text().splitlines()
     assert rows[0] == "subset,group,intervals,nominal,observed" and ",dynamic,calibrated," \
         in "\n".join(rows)

@@ -206,7 +206,7 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
         r.row.update({k: v for k, v in one.items()
                       if k not in r.row and not k.startswith("rollout_episodes@")})
     if "std" in pred:
-        coverage_rows(results, split, state_std, settings["uncertainty"])
+        coverage_rows(results, split, state_std, settings["uncertainty"], calibration)
     done("rollouts")
     ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings)
     done("multi-start" if (settings.get("multi_start") or {}).get("enabled") else
@@ -244,18 +244,26 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
 
 
 def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.ndarray]],
-                  state_std: np.ndarray, unc: dict[str, Any]) -> None:
-    """Each episode's raw one-step PICP at every ``picp_coverages`` level.
+                  state_std: np.ndarray, unc: dict[str, Any],
+                  calibration: OneStepCalibration | None = None) -> None:
+    """Each episode's one-step PICP at every ``picp_coverages`` level, raw and calibrated.
 
-    The ``picp<c>`` columns of per_episode.csv; pooled over the subset's windows they give
-    ``picp<c>``.
+    The ``picp<c>[_cal][/<group>]`` columns of per_episode.csv (the keys of
+    `group_uncertainty`, `UNCERTAINTY_GROUPS`); pooled over the subset's windows they give
+    the subset's keys, and the aggregate's episode bootstrap resamples them.
     """
+    variants = [("", None), *([("_cal", calibration)] if calibration is not None else [])]
     for i, r in enumerate(results):
         err = torch.from_numpy(split["err"][i] / state_std)
         std = torch.from_numpy(split["std"][i] / state_std)
         zero = torch.zeros_like(err)
-        for c in unc["picp_coverages"]:
-            r.row[f"picp{coverage_key(c)}"] = float(picp(err, std, zero, c))
+        for suffix, cal in variants:
+            for c in unc["picp_coverages"]:
+                # the calibrated sigma: the raw one times the val-fitted factor per state
+                s = std if cal is None else std * torch.from_numpy(cal.factor(c))
+                for g, idx in [("", slice(None)), *UNCERTAINTY_GROUPS.items()]:
+                    key = f"picp{coverage_key(c)}{suffix}{f'/{g}' if g else ''}"
+                    r.row[key] = float(picp(err[:, idx], s[:, idx], zero[:, idx], c))
 
 
 def one_step_metrics(pred: dict[str, np.ndarray], state_mean: np.ndarray,
