@@ -120,6 +120,20 @@ def test_find_runs_any_depth_skips_hydra_copy_and_lists_unevaluated(tmp_path: Pa
     assert e2.folder.name == "experiment=E2,seed=42"
 
 
+def test_find_runs_follows_links_to_runs_once(tmp_path: Path) -> None:
+    """A folder of links to runs elsewhere pools them; a link to an ancestor does not loop."""
+    runs = make_multirun(tmp_path / "sweeps")
+    pool = tmp_path / "pool"
+    pool.mkdir()
+    for s in SEEDS:
+        (pool / f"seed={s}").symlink_to(runs / "2024-01-01_00-00-00" / f"experiment=E5,seed={s}")
+    (pool / "loop").symlink_to(tmp_path)  # an ancestor of the pool: not followed
+    (pool / "again").symlink_to(pool / "seed=42")  # a second way to one run: read once
+    found = find_runs(pool)
+    assert [(r.variant, r.seed) for r in found] == [("E5", s) for s in SEEDS]
+    assert {r.folder.parent for r in found} == {pool}
+
+
 def test_csv_matches_scipy_t_and_paired_t_intervals(result: dict) -> None:
     rows = read_csv(result["files"]["csv"])
     assert len(rows) == 3 * len(DEFAULT_METRICS)

@@ -416,6 +416,11 @@ def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...], str]:
     return metrics, tuple(sorted(other)), _code_label(raw)
 
 
+def _is_ancestor(folder: str, of: str) -> bool:
+    """Whether real path `folder` is `of` or one of its parents."""
+    return of == folder or of.startswith(folder.rstrip(os.sep) + os.sep)
+
+
 def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
     """Every run folder below `root`, evaluated or not.
 
@@ -437,8 +442,17 @@ def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
         raise RunError(f"aggregate={base} is not a folder; pass the folder holding "
                        "evaluated runs, e.g. aggregate=outputs/multirun/<date>")
     records = []
-    for here, dirs, files in os.walk(base):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+    seen_dirs: set[str] = set()
+    # links are followed (a folder of links to runs is a common way to pool them), but
+    # not one back to an ancestor (a loop), and each real folder is read once
+    for here, dirs, files in os.walk(base, followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen_dirs:
+            dirs[:] = []
+            continue
+        seen_dirs.add(real)
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".")
+                         and not _is_ancestor(os.path.realpath(os.path.join(here, d)), real))
         if CONFIG_FILE not in files:
             continue
         dirs[:] = []  # a run folder's subfolders are its own outputs, not further runs

@@ -61,9 +61,10 @@ def main() -> None:
     rows = []
     cells: dict[tuple[str, str, str, str], list[float]] = {}
     runs = {("E1", "clean"): {42: a.root / "E1"}}
-    for variant in ("E2", "E5"):
-        runs[(variant, "clean")] = seeds_of(a.root / variant)
-        runs[(variant, "observed")] = seeds_of(a.root / f"{variant}_observed")
+    for variant in ("E2", "E5"):  # a variant whose sweeps are absent is left out
+        for trained, folder in (("clean", variant), ("observed", f"{variant}_observed")):
+            if (a.root / folder).is_dir():
+                runs[(variant, trained)] = seeds_of(a.root / folder)
     for (variant, trained), by_seed in runs.items():
         for evaluated in ("clean", "observed"):
             for seed, run in by_seed.items():
@@ -124,7 +125,7 @@ def main() -> None:
             out, n = [], 0
             for k in KEYS:
                 diffs = []
-                for seed, run in runs[("E5", "clean")].items():
+                for seed, run in runs.get(("E5", "clean"), {}).items():
                     own = metrics(run, "clean", "clean")
                     other = wind_metrics(run, wind)
                     if own is None or other is None or f"{sub}/{k}" not in other:
