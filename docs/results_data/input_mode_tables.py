@@ -96,7 +96,7 @@ def main() -> None:
     print("| comparison | subset | " + " | ".join(KEYS) + " |")
     print("|---|---|" + "---|" * len(KEYS))
     pairs = []
-    for variant in ("E2", "E5"):
+    for variant in sorted({v for v, _ in runs if v != "E1"}):
         pairs += [(f"{variant} clean-trained: observed - clean inputs",
                    (variant, "clean", "observed"), (variant, "clean", "clean")),
                   (f"{variant} on observed inputs: observed-trained - clean-trained",
