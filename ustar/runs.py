@@ -416,11 +416,6 @@ def _read_metrics(path: Path) -> tuple[dict[str, float], tuple[str, ...], str]:
     return metrics, tuple(sorted(other)), _code_label(raw)
 
 
-def _is_ancestor(folder: str, of: str) -> bool:
-    """Whether real path `folder` is `of` or one of its parents."""
-    return of == folder or of.startswith(folder.rstrip(os.sep) + os.sep)
-
-
 def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
     """Every run folder below `root`, evaluated or not.
 
@@ -451,8 +446,8 @@ def find_runs(root: PathLike, unique: bool = True) -> list[RunRecord]:
             dirs[:] = []
             continue
         seen_dirs.add(real)
-        dirs[:] = sorted(d for d in dirs if not d.startswith(".")
-                         and not _is_ancestor(os.path.realpath(os.path.join(here, d)), real))
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and not Path(real)
+                         .is_relative_to(os.path.realpath(os.path.join(here, d))))
         if CONFIG_FILE not in files:
             continue
         dirs[:] = []  # a run folder's subfolders are its own outputs, not further runs

@@ -69,5 +69,5 @@ aggregate:                          # python eval.py aggregate=DIR (SPEC §4 "Se
   representative_seed: 42           # Table 9 and Figure 12
   hatched: [E6, E7, E8]             # Figure 12: operator variants hatched
   star_margin: 0.03                 # Figure 12: star a minimum >= 3 % below the runner-up
-  outlier_ratio: 3.0                # Figure 12: cut a bar above 3x its panel's median (value printed)
+  outlier_ratio: 3.0                # Figures 12 and 14: cut a panel's scale at 3x its median (value printed)
   dpi: 120

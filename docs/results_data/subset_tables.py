@@ -18,7 +18,7 @@ import csv
 import json
 from pathlib import Path
 
-from ustar.eval.stats import seed_summary
+from ustar.eval.stats import SeedSummary, seed_summary
 
 SUBSETS = ("test", "ood_wind", "ood_param", "ood_delay")
 TABLES = {
@@ -57,9 +57,8 @@ def load(run: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def cell(values: list[float]) -> str:
+def cell(s: SeedSummary) -> str:
     """'mean [low, high]' over seeds (the mean alone for one run)."""
-    s = seed_summary(values)
     if s.n < 2:
         return f"{s.mean:.4g}"
     return f"{s.mean:.4g} [{s.ci_low:.4g}, {s.ci_high:.4g}]"
@@ -84,20 +83,23 @@ def main() -> None:
             out = []
             for key, _ in keys:
                 vals = [m[f"{sub}/{key}"] for m in runs if f"{sub}/{key}" in m]
-                out.append(cell(vals) if vals else "–")
-                if vals:
-                    s = seed_summary(vals)
-                    rows.append([sub, key, s.n, s.mean, s.ci_low, s.ci_high])
+                if not vals:
+                    out.append("–")
+                    continue
+                s = seed_summary(vals)
+                out.append(cell(s))
+                rows.append([sub, key, s.n, s.mean, s.ci_low, s.ci_high])
             print(f"| {sub} | " + " | ".join(out) + " |")
         print()
     if a.gate:
         lam = [json.loads((r / "metrics.json").read_text())["gate/lambda"] for r in a.runs]
-        print(f"**Gate** (final lambda {cell(lam)})\n")
+        print(f"**Gate** (final lambda {cell(seed_summary(lam))})\n")
         print("| | " + " | ".join(GATED) + " |")
         print("|---|" + "---|" * len(GATED))
         for pattern, label in GATE_ROWS:
             vals = [[m[pattern.format(x)] for m in runs if pattern.format(x) in m] for x in GATED]
-            print(f"| {label} | " + " | ".join(cell(v) if v else "–" for v in vals) + " |")
+            print(f"| {label} | "
+                  + " | ".join(cell(seed_summary(v)) if v else "–" for v in vals) + " |")
         print()
     if a.baseline is not None:
         base = load(a.baseline)

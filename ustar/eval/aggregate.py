@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ustar.data.episodes import atomic_write_text
+from ustar.eval.figures import OUTLIER_RATIO
 from ustar.eval.stats import (
     BootstrapSummary,
     SeedSummary,
@@ -163,7 +164,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
               bootstrap_resamples: int = 2000, bootstrap_seed: int = 0,
               confidence: float = 0.95, representative_seed: int = 42,
               hatched: Sequence[str] = ("E6", "E7", "E8"), star_margin: float = 0.03,
-              outlier_ratio: float = 3.0, dpi: int = 120) -> dict[str, Any]:
+              outlier_ratio: float = OUTLIER_RATIO, dpi: int = 120) -> dict[str, Any]:
     """Aggregate the evaluated runs below `root` over seeds and write the summary files.
 
     Args:
@@ -184,7 +185,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
         hatched: variants drawn hatched in Figure 12 (the paper: the operator variants).
         star_margin: Figure 12 stars a panel's minimum when it lies at least this fraction
             below the second-lowest bar (the paper: 0.03).
-        outlier_ratio: Figure 12 cuts a bar above this multiple of its panel's median
+        outlier_ratio: Figures 12 and 14 cut a panel's scale above this multiple of its median
             (its value printed), so one outlier does not flatten the others.
         dpi: PNG resolution.
 
@@ -331,7 +332,7 @@ def aggregate(root: PathLike, out_dir: PathLike | None = None,
     files["fig12"] = figure12(out / FIG12_NAME, variants, by_key, metrics, rep_seed,
                               reference, hatched, star_margin, outlier_ratio, dpi)
     files["fig14"] = figure14(out / FIG14_NAME, repeated, summary, metrics, confidence, dpi,
-                              fixed)
+                              fixed, outlier_ratio)
 
     result: dict[str, Any] = {
         "runs": runs, "skipped": skipped, "variants": variants, "repeated": repeated,

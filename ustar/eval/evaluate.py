@@ -243,6 +243,17 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
                               settings["horizons_s"])
 
 
+#: every state pooled (no key suffix), then each uncertainty group (``/<group>``)
+POOLED_AND_GROUPS: tuple[tuple[str, slice], ...] = (("", slice(None)),
+                                                    *UNCERTAINTY_GROUPS.items())
+
+
+def raw_and_calibrated(calibration: OneStepCalibration | None
+                       ) -> list[tuple[str, OneStepCalibration | None]]:
+    """(key suffix, calibration) of the raw intervals and, if fitted, the calibrated ones."""
+    return [("", None), *([("_cal", calibration)] if calibration is not None else [])]
+
+
 def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.ndarray]],
                   state_std: np.ndarray, unc: dict[str, Any],
                   calibration: OneStepCalibration | None = None) -> None:
@@ -252,16 +263,15 @@ def coverage_rows(results: Sequence[EpisodeResult], split: dict[str, list[np.nda
     `group_uncertainty`, `UNCERTAINTY_GROUPS`); pooled over the subset's windows they give
     the subset's keys, and the aggregate's episode bootstrap resamples them.
     """
-    variants = [("", None), *([("_cal", calibration)] if calibration is not None else [])]
     for i, r in enumerate(results):
         err = torch.from_numpy(split["err"][i] / state_std)
         std = torch.from_numpy(split["std"][i] / state_std)
         zero = torch.zeros_like(err)
-        for suffix, cal in variants:
+        for suffix, cal in raw_and_calibrated(calibration):
             for c in unc["picp_coverages"]:
                 # the calibrated sigma: the raw one times the val-fitted factor per state
                 s = std if cal is None else std * torch.from_numpy(cal.factor(c))
-                for g, idx in [("", slice(None)), *UNCERTAINTY_GROUPS.items()]:
+                for g, idx in POOLED_AND_GROUPS:
                     key = f"picp{coverage_key(c)}{suffix}{f'/{g}' if g else ''}"
                     r.row[key] = float(picp(err[:, idx], s[:, idx], zero[:, idx], c))
 
@@ -320,15 +330,14 @@ def group_uncertainty(pred: dict[str, np.ndarray], z: tuple[Tensor, Tensor, Tens
     width_level = float(unc["mpiw_coverage"])
     m: dict[str, float] = {}
     curves: dict[str, dict[str, np.ndarray]] = {}
-    variants = [("", None), *([("_cal", calibration)] if calibration is not None else [])]
-    for suffix, cal in variants:
+    for suffix, cal in raw_and_calibrated(calibration):
         def factor(level: float, idx: slice, cal: OneStepCalibration | None = cal
                    ) -> Tensor | float:
             """Multiplier of the raw sigma at `level` for the states `idx` (1: raw)."""
             return 1.0 if cal is None else torch.from_numpy(cal.factor(level)[idx])
 
         curves["raw" if cal is None else "calibrated"] = curve = {}
-        for g, idx in [("", slice(None)), *UNCERTAINTY_GROUPS.items()]:
+        for g, idx in POOLED_AND_GROUPS:
             if cal is None and not g:
                 continue  # the raw pooled keys: the metric collection's, unchanged
             key = f"/{g}" if g else ""

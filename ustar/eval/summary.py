@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 
 from ustar.channels import STATE_GROUPS, STATE_NAMES, UNITS, group_unit, rate_unit
-from ustar.eval.figures import plot_seed_intervals, plot_variant_comparison, save_figure
+from ustar.eval.figures import (
+    OUTLIER_RATIO,
+    plot_seed_intervals,
+    plot_variant_comparison,
+    save_figure,
+)
 from ustar.eval.stats import BootstrapSummary, SeedSummary, clear_minimum
 from ustar.runs import RunRecord, variant_key
 
@@ -195,11 +200,13 @@ def figure12(path: Path, variants: Sequence[str], by_key: Mapping[tuple[str, int
 
 def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[str, SeedSummary]],
               metrics: Sequence[str], confidence: float, dpi: int,
-              fixed: Sequence[str] = ()) -> Path | None:
+              fixed: Sequence[str] = (), outlier_ratio: float | None = OUTLIER_RATIO
+              ) -> Path | None:
     """Fig. 14: seed means with t intervals of the repeated variants, Table 10's metrics.
 
     Deterministic variants (`fixed`, e.g. the untrained prior E1) have no interval; each is
     drawn as a dashed line at its one value, so that no panel hides the prior.
+    `outlier_ratio` cuts a panel's scale as in Figure 12 (`plot_seed_intervals`).
     """
     keys = [m for m in TABLE10_METRICS if m in metrics] or \
         [m for m in metrics if metric_direction(m) == "min"]
@@ -213,7 +220,8 @@ def figure14(path: Path, repeated: Sequence[str], summary: Mapping[str, Mapping[
         return None
     fig = plot_seed_intervals(path, repeated, panels,
                               units={m: metric_unit(m) for m in panels},
-                              title=f"Seed means with {confidence:.0%} t intervals")
+                              title=f"Seed means with {confidence:.0%} t intervals",
+                              outlier_ratio=outlier_ratio)
     # as in the paper: the first panel on a local scale to resolve small one-step
     # differences, the others (errors of metres and long horizons) from zero
     for ax in fig.axes[1:]:
