@@ -8,7 +8,8 @@ Gaussian head this includes trajectory sampling, N = 32 particles per start, and
 calibration of the rollout intervals), the recursive rollout's milliseconds per step against
 one one-step forward of the same batch (all episodes of the test subset; target ratio <= 1.3),
 the evaluation rollout per step through the window and the stateful encoder path of the same
-GRU weights (issue 11: stateful / window),
+GRU weights (issue 11: stateful / window), and the stateful path re-encoding its window every
+``--reencode`` steps (default 50),
 the sampled rollout's cost per particle-step at N = 1, 8, 32 particles against the
 deterministic rollout's cost per sample-step at the same total batch (target <= 1.2) and the
 one-step latency at batch 1 and 256.
@@ -53,9 +54,13 @@ def main() -> None:
                         help="total rows (starts x particles) of the sampling comparison")
     parser.add_argument("--skip-eval", action="store_true",
                         help="time only the rollouts, not the whole evaluation")
+    parser.add_argument("--reencode", type=int, default=50,
+                        help="also time the stateful path re-encoding every that many steps "
+                             "(model.net.encoder.reencode_every); 0: leave it out")
     parser.add_argument("--device", default="cpu",
                         help="where the rollouts are timed: cpu, or cuda (implies --skip-eval)")
     args = parser.parse_args()
+    args.reencode = args.reencode or None
     device = bench_timing.device_or_exit(args.device, "benchmarks/evaluate.py")
     on_gpu = device.type == "cuda"
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
@@ -88,7 +93,7 @@ def main() -> None:
         per_step = median_ms(synced_call(device, lambda: rollout(net, states, controls, wind,
                                                             args.steps)),
                              repeats=5, warmup=1) / args.steps
-        encoders = encoder_paths(net, states, controls, wind, args.steps)
+        encoders = encoder_paths(net, states, controls, wind, args.steps, args.reencode)
     sampling = sampling_costs(net, states, controls, wind, args.steps, args.batch) \
         if net.probabilistic else {}
     with torch.no_grad():
@@ -107,8 +112,8 @@ def main() -> None:
     for name, ms in encoders.items():
         print(f"evaluation rollout, {name} encoder path: {ms:.3f} ms per step (batch "
               f"{len(episodes)}, {args.steps} steps)")
-    if len(encoders) == 2:
-        print(f"stateful / window: {encoders['stateful'] / encoders['window']:.3f}")
+    for name in list(encoders)[1:]:
+        print(f"{name} / window: {encoders[name] / encoders['window']:.3f}")
     if costs:
         print(f"one-step latency: batch 1 {costs['cost/one_step_ms_b1']:.3f} ms, batch 256 "
               f"{costs['cost/one_step_ms_b256']:.3f} ms; parameters {costs['cost/params']:.0f}")
@@ -123,26 +128,31 @@ def synced_call(device: torch.device, fn):
     return call
 
 
-def encoder_paths(net, states, controls, wind, steps: int) -> dict[str, float]:
+def encoder_paths(net, states, controls, wind, steps: int, reencode: int | None = None
+                  ) -> dict[str, float]:
     """Milliseconds per rollout step of a GRU net's window and stateful paths over the same weights.
 
     The window encoder re-encodes H samples per step; the stateful one takes one GRU step per
-    step (model/encoder=gru_stateful, in its increment frame). The two are timed in turn; {}
-    for other encoders.
+    step (model/encoder=gru_stateful, in its increment frame), and with `reencode` also
+    re-encodes its trailing window every that many steps (``reencode_every``). They are
+    timed in turn; {} for other encoders.
     """
     if not isinstance(net.encoder, GRUEncoder):
         return {}
-    was, frame = net.encoder.stateful, net.history_frame
-    out: dict[str, list[float]] = {"window": [], "stateful": []}
+    was = net.encoder.stateful, net.history_frame, net.encoder.reencode_every
+    paths = {"window": (False, "current", None), "stateful": (True, "increment", None)}  # E5, E5s
+    if reencode is not None:
+        paths[f"stateful, re-encoding every {reencode} steps"] = (True, "increment", reencode)
+    out: dict[str, list[float]] = {name: [] for name in paths}
     for k in range(4):  # the first round warms up
-        for name in out:
-            net.encoder.stateful = name == "stateful"
-            net.history_frame = "increment" if name == "stateful" else "current"  # E5s / E5
+        for name, (stateful, frame, every) in paths.items():
+            net.encoder.stateful, net.history_frame = stateful, frame
+            net.encoder.reencode_every = every
             t0 = bench_timing.synced(states.device)
             rollout(net, states, controls, wind, steps)
             if k:
                 out[name].append(1e3 * (bench_timing.synced(states.device) - t0) / steps)
-    net.encoder.stateful, net.history_frame = was, frame
+    net.encoder.stateful, net.history_frame, net.encoder.reencode_every = was
     return {name: float(np.median(v)) for name, v in out.items()}
 
 

@@ -333,3 +333,108 @@ def test_rollout_training_from_sequences_scores_its_windows_targets(cfg, e5s) ->
 def test_e5s_trains_with_rollouts_from_sequences_at_smoke_budget(cfg) -> None:
     metrics = run(cfg("experiment=E5s", "schedule.sequence=4", "schedule.rollout_starts=4"))
     assert math.isfinite(metrics["val/one_step_rmse"])
+
+
+def test_reencoding_every_step_is_the_window_rollout_in_the_increment_frame(e5s) -> None:
+    """reencode_every=1 begins afresh on the trailing window at every step: E5's rollout path."""
+    net, states, controls, wind = e5s
+    H, K = 50, 12
+    net.encoder.reencode_every = 1
+    with torch.no_grad():
+        every = rollout(net, states[:, :H], controls, wind, K)
+        net.encoder.stateful = False  # the window path in the same (increment) frame
+        window = rollout(net, states[:, :H], controls, wind, K)
+    assert torch.allclose(every["mean"], window["mean"], rtol=1e-5, atol=1e-5)
+    assert torch.allclose(every["std"], window["std"], rtol=1e-5, atol=1e-7)
+    net.encoder.stateful = True  # with autograd (rollout training): the same, and it trains
+    trained = rollout(net, states[:, :H], controls, wind, 4)["mean"]
+    assert torch.allclose(trained.detach(), every["mean"][:, :4], atol=1e-5)
+    trained.sum().backward()
+    assert all(math.isfinite(float(p.grad.abs().sum())) for p in net.encoder.parameters())
+
+
+@pytest.mark.parametrize("every", [4, 7])
+def test_reencoding_restarts_the_hidden_state_every_r_steps(e5s, every) -> None:
+    """Step j's prediction encodes the samples from the last re-encoding's window on.
+
+    The re-encoding at step s begins on the H samples before it (history and fed-back
+    predictions alike), and the steps up to the next one advance from there, so step j sees
+    the H + (j - s) samples from s on, the first of them without a predecessor.
+    """
+    net, states, controls, wind = e5s
+    torch.manual_seed(1)
+    for p in net.head.parameters():  # a residual that reads its features (init: about 0)
+        nn.init.normal_(p, std=0.3)
+    gru = net.encoder.gru  # a GRU that remembers (update gate near 1, time constant ~30
+    with torch.no_grad():  # steps), so the samples a re-encoding drops still show
+        gru.bias_ih_l0[gru.hidden_size:2 * gru.hidden_size] = 3.5
+    H, K = 50, 30
+    net.encoder.reencode_every = every
+    assert net.reencode_every == every
+    with torch.no_grad():
+        out = rollout(net, states[:, :H], controls, wind, K)
+        grown = states[:, :H]
+        for j in range(K):
+            s = j // every * every
+            feats = net.encoder(net.features(grown[:, s:], controls[:, s:H + j],
+                                             wind[:, s:H + j]))
+            pred = net._predict(feats, grown[:, -1], controls[:, H - 1 + j], wind[:, H - 1 + j])
+            assert torch.allclose(out["mean"][:, j], pred.mean, rtol=1e-5, atol=1e-4)
+            grown = torch.cat([grown, pred.mean[:, None]], dim=1)
+        net.encoder.reencode_every = None
+        never = rollout(net, states[:, :H], controls, wind, K)["mean"]
+        net.encoder.reencode_every = K  # no step of a K-step rollout is a multiple of K but 0
+        assert torch.equal(rollout(net, states[:, :H], controls, wind, K)["mean"], never)
+    assert torch.equal(out["mean"][:, :every], never[:, :every])
+    assert not torch.allclose(out["mean"], never, rtol=1e-4)
+
+
+def test_a_sequence_rollout_refuses_a_reencoding_within_it(e5s) -> None:
+    from ustar.models.rollout import sequence_rollout
+
+    net, states, controls, wind = e5s
+    net.encoder.reencode_every = 4
+    with pytest.raises(ValueError, match="reencode_every=4 asks for a re-encoding"):
+        sequence_rollout(net, states[:, :60], controls, wind, 49, 8)
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (("experiment=E5", "+model.net.encoder.reencode_every=8"), "not stateful"),
+    (("experiment=E5s", "model.net.encoder.reencode_every=0"), "an integer >= 1, or null"),
+    (("experiment=E5s", "model.net.encoder.reencode_every=true"), "an integer >= 1, or null"),
+    (("experiment=E5s", "schedule.rollout_starts=8", "model.net.encoder.reencode_every=4"),
+     "re-encodes within the 8-step rollouts"),
+])
+def test_a_reencoding_period_that_cannot_apply_is_a_config_error(cfg, overrides,
+                                                                 message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg(*overrides))
+
+
+def test_an_evaluation_with_another_reencoding_period_is_written_apart(cfg, tmp_path) -> None:
+    """evaluation.reencode_every: same one-step scores, other rollouts, own folder."""
+    import json
+
+    from ustar.errors import UserError
+    from ustar.eval.run import evaluate_run, evaluation_dir
+
+    run_dir = tmp_path / "e5s"
+    c = cfg("experiment=E5s", "eval=false", f"paths.output_dir={run_dir}")
+    validate(cfg("experiment=E5s", "model.net.encoder.reencode_every=50"))  # allowed
+    run(c)
+    settings = {**to_plain(c.evaluation), "subsets": ["test"],
+                "figures": {**to_plain(c.evaluation.figures), "enabled": False}}
+    own = evaluate_run(run_dir, settings)
+    asked = {**settings, "reencode_every": 5}
+    out = evaluation_dir(run_dir, reencode_every=5)
+    assert out == run_dir / "eval" / "reencode=5"
+    assert evaluation_dir(run_dir, reencode_every=None) == run_dir / "eval"
+    other = evaluate_run(run_dir, asked, out_dir=out)
+    assert own["rollout/reencode_every"] is None and other["rollout/reencode_every"] == 5
+    assert json.loads((out / "metrics.json").read_text())["rollout/reencode_every"] == 5
+    assert other["test/one_step_rmse"] == own["test/one_step_rmse"]
+    assert other["test/rollout_rmse@2s"] != own["test/rollout_rmse@2s"]
+    e5 = tmp_path / "e5"
+    run(cfg("experiment=E5", "eval=false", f"paths.output_dir={e5}"))
+    with pytest.raises(UserError, match=r"evaluation\.reencode_every=5 re-encodes"):
+        evaluate_run(e5, asked)

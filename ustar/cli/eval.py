@@ -68,7 +68,8 @@ def main_eval(cfg: DictConfig) -> dict[str, Any]:
     # a partial evaluation gets its own folder, so subset sweeps never collide; another
     # dataset gets RUN_DIR/eval_<its folder name>/, never taken for the run's own results
     out = evaluation_dir(cfg.run, data_root, subsets if cfg.get("subset") is not None else None,
-                         inputs=settings.get("inputs"))
+                         inputs=settings.get("inputs"),
+                         reencode_every=settings.get("reencode_every"))
     if cfg.checkpoint != "last":  # another model than the run's final one: its own folder
         out = out / f"checkpoint={cfg.checkpoint}"
     metrics = evaluate_run(cfg.run, settings, subsets, data_root=data_root, out_dir=out,

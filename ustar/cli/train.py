@@ -48,7 +48,7 @@ from ustar.errors import ConfigError, user_error_in
 from ustar.eval.run import evaluate_run  # up front: a checkout changed mid-run fails at start
 from ustar.lit.dynamics import DynamicsModule
 from ustar.models.predictor import resolve_history_frame
-from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_stateful
+from ustar.nn.encoders import ENCODER_TARGETS, ENCODERS, check_reencode, check_stateful
 from ustar.provenance import code_provenance
 from ustar.utils.build import allow_target, build, is_allowed, to_plain
 
@@ -167,7 +167,15 @@ def check_sequence(schedule: StageSchedule, cfg: DictConfig) -> None:
     for key, n in (("sequence", schedule.sequence), ("rollout_starts", schedule.rollout_starts)):
         if n > 1:
             _check_sequence_key(key, n, cfg)
-    layers = int((cfg.model.net.get("encoder") or {}).get("layers", 1))
+    encoder = cfg.model.net.get("encoder") or {}
+    every = encoder.get("reencode_every")
+    if schedule.rollout_starts > 1 and every is not None and every < schedule.max_horizon:
+        raise ConfigError(f"schedule.rollout_starts={schedule.rollout_starts} advances each "
+                          "rollout's hidden state throughout, but model.net.encoder."
+                          f"reencode_every={every} re-encodes within the {schedule.max_horizon}"
+                          f"-step rollouts: use reencode_every >= {schedule.max_horizon}, null, "
+                          "or schedule.rollout_starts=1")
+    layers = int(encoder.get("layers", 1))
     if schedule.rollout_starts > 1 and layers != 1:
         raise ConfigError(f"schedule.rollout_starts={schedule.rollout_starts} begins rollouts "
                           "from the hidden state after every sample of one GRU pass, which "
@@ -398,7 +406,9 @@ def validate(cfg: DictConfig) -> Plan:
         raise ConfigError(f"compile=true compiles the c172x physics prior's derivative, and "
                           f"{cfg.name} has no such prior (model.net.physics): drop compile, "
                           "or use a variant with the prior (E1, E3-E5, E7-E9)")
-    not_stateful = None if encoder is None else check_stateful(to_plain(encoder))
+    not_stateful = None if encoder is None else (
+        check_stateful(to_plain(encoder))
+        or check_reencode(encoder.get("stateful"), to_plain(encoder.get("reencode_every"))))
     if not_stateful:
         raise ConfigError(not_stateful)
     try:

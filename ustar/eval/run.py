@@ -25,10 +25,12 @@ from tqdm import tqdm
 from ustar.channels import STATE_NAMES
 from ustar.data.episodes import atomic_write_json, atomic_write_text, load_dataset, read_manifest
 from ustar.data.inputs import evaluation_inputs, require_observed
+from ustar.errors import ConfigError
 from ustar.eval.calibration import check_settings, ensure_one_step
 from ustar.eval.evaluate import SubsetResult, cost, evaluate_subset
 from ustar.eval.report import log_figures_to_tensorboard, report_markdown, write_figures
 from ustar.eval.rollout_uncertainty import evaluate_run_rollouts, wants_sampling
+from ustar.nn.encoders import check_reencode
 from ustar.provenance import code_provenance
 from ustar.runs import (
     CONFIG_FILE,
@@ -60,27 +62,33 @@ def _same_path(a: str | Path, b: str | Path) -> bool:
 
 def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
                    subsets: Sequence[str] | None = None,
-                   inputs: dict[str, Any] | None = None) -> Path:
+                   inputs: dict[str, Any] | None = None,
+                   reencode_every: int | None = None) -> Path:
     """Where an evaluation of `run_dir` writes.
 
     ``RUN_DIR/eval/`` on the run's own dataset; ``RUN_DIR/eval_<dataset folder name>/``
     on any other (`data_root` not the run's ``data.root``); in input modes other than the
     run's (`inputs`: ``evaluation.inputs``) the subfolder ``inputs=<states>+<wind>/``; with
-    `subsets` (a partial evaluation) the subfolder ``subset=<names joined by +>/``.
+    a re-encoding period other than the run's (`reencode_every`:
+    ``evaluation.reencode_every``) the subfolder ``reencode=<R>/``; with `subsets` (a
+    partial evaluation) the subfolder ``subset=<names joined by +>/``.
     """
     import yaml
 
     run_dir = run_folder(run_dir)
     base = run_dir / EVAL_DIR
     config = run_dir / CONFIG_FILE  # a folder without one is refused by load_run
-    own = (yaml.safe_load(config.read_text()) or {}).get("data", {}) \
-        if config.is_file() else {}
+    raw = (yaml.safe_load(config.read_text()) or {}) if config.is_file() else {}
+    own = raw.get("data", {})
     if data_root is not None and not _same_path(data_root, own.get("root", "")):
         base = run_dir / f"{EVAL_DIR}_{Path(data_root).expanduser().resolve().name}"
     if inputs is not None:
         ev = evaluation_inputs(own.get("inputs"), inputs)
         if (ev.modes.states, ev.modes.wind) != (ev.trained.states, ev.trained.wind):
             base = base / f"inputs={ev.modes.states}+{ev.modes.wind}"
+    encoder = ((raw.get("model") or {}).get("net") or {}).get("encoder") or {}
+    if reencode_every is not None and reencode_every != encoder.get("reencode_every"):
+        base = base / f"reencode={reencode_every}"
     return base / ("subset=" + "+".join(subsets)) if subsets else base
 
 
@@ -102,6 +110,16 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     cfg, module, ckpt = load_run(run_dir, checkpoint)
     net = module.net
     sampled = wants_sampling(net, settings)  # rollout-uncertainty settings refused up front
+    reencode = settings.get("reencode_every")
+    problem = check_reencode(net.stateful, reencode, "evaluation.reencode_every")
+    if problem:
+        raise ConfigError(problem)
+    if reencode is not None and reencode != net.reencode_every:
+        # the rollouts of another re-encoding period than the run's own; the one-step
+        # predictions are the same. Its stored rollout calibration was fitted on the run's
+        # own rollouts, so sampled rollouts are skipped, as in another input mode.
+        net.encoder.reencode_every = int(reencode)
+        sampled = False
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])
     if subsets is None and "split" in cfg.data and _same_path(root, cfg.data.root):
@@ -124,7 +142,7 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         settings = {**settings, "multi_start": {**settings.get("multi_start", {}),
                                                 "enabled": False}}
     out = Path(out_dir) if out_dir is not None else evaluation_dir(
-        run_dir, data_root, inputs=settings.get("inputs"))
+        run_dir, data_root, inputs=settings.get("inputs"), reencode_every=reencode)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     own = _same_path(root, cfg.data.root)
     metrics: dict[str, Any] = {"run/name": str(cfg.name), "run/seed": int(cfg.seed),
@@ -132,6 +150,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
                                "data/seed": dataset.manifest.get("seed"),
                                "data/own_dataset": own, "data/trained_input_timing": trained_timing,
                                **ev.metrics(), **code_provenance()}
+    if net.stateful:
+        metrics["rollout/reencode_every"] = net.reencode_every
     for s in settings["diagnostic_subsets"]:  # ood_noise: a control, or a robustness test
         metrics[f"inputs/role/{s}"] = "robustness" if ev.modes.states == "observed" else (
             "control")

@@ -254,6 +254,15 @@ class NextStatePredictor(nn.Module):
         """
         return bool(getattr(self.encoder, "stateful", False))
 
+    @property
+    def reencode_every(self) -> int | None:
+        """Rollout steps between re-encodings of a stateful rollout's window (None: never).
+
+        Set by ``model.net.encoder.reencode_every`` (or ``evaluation.reencode_every`` for an
+        evaluation); see `ustar.models.rollout.rollout`.
+        """
+        return getattr(self.encoder, "reencode_every", None) if self.stateful else None
+
     def begin(self, states: Tensor, controls: Tensor, wind: Tensor
               ) -> tuple[Prediction, StreamState]:
         """Encode a history once; the first prediction equals ``forward``'s.

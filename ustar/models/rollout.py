@@ -10,7 +10,10 @@ A stateful net (``net.stateful``, ``model/encoder=gru_stateful``) is driven thro
 incremental interface instead: ``net.begin`` encodes the history once and ``net.advance``
 takes one encoder step per sample fed back, each sample expressed against its predecessor
 (``model.net.history_frame``), so a K-step rollout costs O(H + K) encoder steps, not O(H K).
-Callers see no difference.
+Callers see no difference. With ``net.reencode_every = R`` (``model.net.encoder.reencode_every``)
+every R-th step begins afresh on the rollout's trailing window of H samples (recorded and fed
+back alike) instead of advancing, so the hidden state never runs more than H + R - 1 steps
+from zero: O(H K / R + K) encoder steps; R = 1 is the window path's rollout in the same frame.
 
 Trajectory sampling (`sample_rollout`, PETS-style propagation) is the same loop with a
 generator: each of N particles per start draws its next state from the Gaussian head,
@@ -72,20 +75,24 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     preds: list[Prediction] = []
     fed: list[Tensor] = []
     stateful = bool(getattr(net, "stateful", False))
+    reencode = getattr(net, "reencode_every", None) if stateful else None
+    windowed = not stateful or reencode is not None  # the trailing window is kept
     buffer = None
-    if not torch.is_grad_enabled() and not stateful:
+    if not torch.is_grad_enabled() and windowed:
         buffer = states.new_empty(B, H + steps, S)
         buffer[:, :H] = states
     window, stream, nxt = states, None, states[:, -1]
     for j in range(steps):
-        if stateful and j == 0:  # encode the history once ...
-            pred, stream = net.begin(states, controls[:, :H], wind[:, :H])  # type: ignore[attr-defined]
+        if buffer is not None:
+            window = buffer[:, j:j + H]
+        if stateful and (j == 0 or (reencode is not None and j % reencode == 0)):
+            # encode the history once (and afresh every `reencode` steps) ...
+            pred, stream = net.begin(window, controls[:, j:j + H],  # type: ignore[attr-defined]
+                                     wind[:, j:j + H])
         elif stateful:  # ... then one encoder step per sample fed back
             pred, stream = net.advance(stream, nxt, controls[:, H - 1 + j],  # type: ignore[attr-defined]
                                        wind[:, H - 1 + j])
         else:
-            if buffer is not None:
-                window = buffer[:, j:j + H]
             pred = net(window, controls[:, j:j + H], wind[:, j:j + H])
         preds.append(pred)
         nxt = pred.mean
@@ -100,7 +107,7 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
                               device=nxt.device)
             nxt = nxt + pred.std * eps
             fed.append(nxt)
-        if stateful:
+        if not windowed:
             continue
         if buffer is not None:
             buffer[:, H + j] = nxt
@@ -136,6 +143,12 @@ def sequence_rollout(net: Any, states: Tensor, controls: Tensor, wind: Tensor, f
     """
     B, T, _ = states.shape
     L = T - first
+    every = getattr(net, "reencode_every", None)
+    if every is not None and every < steps:
+        raise ValueError(f"{steps}-step rollouts begun along a sequence advance their hidden "
+                         f"state throughout, but net.reencode_every={every} asks for a "
+                         "re-encoding within them: use reencode_every >= the rollout horizon, "
+                         "or schedule.rollout_starts=1")
     if controls.shape[1] < T + steps - 1 or wind.shape[1] < T + steps - 1:
         raise ValueError(f"{steps}-step rollouts from the last {L} of {T} samples need "
                          f"{T + steps - 1} control and wind samples, got {controls.shape[1]}")

@@ -21,18 +21,28 @@ class GRUEncoder(nn.Module):
     predictor then feeds every sample in a frame that does not move (each sample against its
     predecessor), see `NextStatePredictor.begin`. The weights are the same either way: the
     flag changes only how a rollout drives them, never the one-step prediction.
+
+    ``reencode_every=R`` (stateful only) restarts the hidden state every R rollout steps by
+    encoding the rollout's trailing window of H samples afresh (`ustar.models.rollout`), so
+    the GRU never runs more than H + R - 1 steps from a zero state: R = 1 re-encodes every
+    step, as a window encoder does; None (the default) never re-encodes.
     """
 
     #: whether this encoder can advance its state one sample at a time
     can_be_stateful = True
 
     def __init__(self, in_features: int, hidden: int = 128, layers: int = 1,
-                 dropout: float = 0.0, stateful: bool = False) -> None:
+                 dropout: float = 0.0, stateful: bool = False,
+                 reencode_every: int | None = None) -> None:
         super().__init__()
+        problem = check_reencode(stateful, reencode_every)
+        if problem:
+            raise ValueError(problem)
         self.gru = nn.GRU(in_features, hidden, num_layers=layers, batch_first=True,
                           dropout=dropout if layers > 1 else 0.0)
         self.out_features = hidden
         self.stateful = bool(stateful)
+        self.reencode_every = None if reencode_every is None else int(reencode_every)
 
     def forward(self, x: Tensor) -> Tensor:
         """Shapes: x (B, H, F) -> (B, hidden)."""
@@ -198,6 +208,21 @@ def check_stateful(spec: dict[str, object]) -> str | None:
             f"sample at a time ({'|'.join(able)}), but model.net.encoder._target_ is "
             f"{spec.get('_target_')!r}, which re-encodes its whole window; use "
             "model/encoder=gru_stateful, or drop model.net.encoder.stateful")
+
+
+def check_reencode(stateful: object, every: object,
+                   key: str = "model.net.encoder.reencode_every") -> str | None:
+    """Why `key` (the rollout steps between re-encodings) cannot be `every`, or None if it can."""
+    if every is None:
+        return None
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        return (f"{key}={every!r}: the rollout steps between re-encodings must be an "
+                "integer >= 1, or null (never re-encode)")
+    if not stateful:
+        return (f"{key}={every} re-encodes a stateful rollout's window, and this encoder is "
+                "not stateful (it re-encodes every step anyway): use a model/encoder="
+                "gru_stateful run (E5s), or drop reencode_every")
+    return None
 
 
 def encoder_spec(spec: dict[str, object]) -> dict[str, object]:

@@ -9,3 +9,8 @@ defaults:
   - gru
   - _self_
 stateful: true
+# Re-encode every R rollout steps: begin afresh on the rollout's trailing H samples (recorded
+# and fed back), so the hidden state never runs more than H + R - 1 steps from zero; null:
+# never (docs/training.md "Re-encoding a stateful rollout"). Training's 8-step rollouts see
+# no change for R >= 8; an evaluation can try another R (evaluation.reencode_every).
+reencode_every: null
