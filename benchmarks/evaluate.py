@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 
@@ -54,13 +55,13 @@ def main() -> None:
                         help="total rows (starts x particles) of the sampling comparison")
     parser.add_argument("--skip-eval", action="store_true",
                         help="time only the rollouts, not the whole evaluation")
-    parser.add_argument("--reencode", type=int, default=50,
-                        help="also time the stateful path re-encoding every that many steps "
-                             "(model.net.encoder.reencode_every); 0: leave it out")
+    parser.add_argument("--reencode", type=int, nargs="*", default=[50],
+                        help="also time the stateful path re-encoding every R steps "
+                             "(model.net.encoder.reencode_every), for each R given; none: "
+                             "leave it out")
     parser.add_argument("--device", default="cpu",
                         help="where the rollouts are timed: cpu, or cuda (implies --skip-eval)")
     args = parser.parse_args()
-    args.reencode = args.reencode or None
     device = bench_timing.device_or_exit(args.device, "benchmarks/evaluate.py")
     on_gpu = device.type == "cuda"
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
@@ -128,21 +129,21 @@ def synced_call(device: torch.device, fn):
     return call
 
 
-def encoder_paths(net, states, controls, wind, steps: int, reencode: int | None = None
+def encoder_paths(net, states, controls, wind, steps: int, reencode: Sequence[int] = ()
                   ) -> dict[str, float]:
     """Milliseconds per rollout step of a GRU net's window and stateful paths over the same weights.
 
     The window encoder re-encodes H samples per step; the stateful one takes one GRU step per
-    step (model/encoder=gru_stateful, in its increment frame), and with `reencode` also
-    re-encodes its trailing window every that many steps (``reencode_every``). They are
-    timed in turn; {} for other encoders.
+    step (model/encoder=gru_stateful, in its increment frame), and for each R in `reencode`
+    also re-encodes its trailing window every R steps (``reencode_every``). They are timed
+    in turn; {} for other encoders.
     """
     if not isinstance(net.encoder, GRUEncoder):
         return {}
     was = net.encoder.stateful, net.history_frame, net.encoder.reencode_every
     paths = {"window": (False, "current", None), "stateful": (True, "increment", None)}  # E5, E5s
-    if reencode is not None:
-        paths[f"stateful, re-encoding every {reencode} steps"] = (True, "increment", reencode)
+    for every in reencode:
+        paths[f"stateful, re-encoding every {every} steps"] = (True, "increment", every)
     out: dict[str, list[float]] = {name: [] for name in paths}
     for k in range(4):  # the first round warms up
         for name, (stateful, frame, every) in paths.items():
