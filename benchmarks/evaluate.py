@@ -111,7 +111,7 @@ def main() -> None:
     print(f"one-step forward, batch {len(episodes)}: {one:.3f} ms; rollout: {per_step:.3f} ms "
           f"per step; ratio {per_step / one:.3f} (target <= 1.3)")
     for name, ms in encoders.items():
-        print(f"evaluation rollout, {name} encoder path: {ms:.3f} ms per step (batch "
+        print(f"evaluation rollout ({name}): {ms:.3f} ms per step (batch "
               f"{len(episodes)}, {args.steps} steps)")
     for name in list(encoders)[1:]:
         print(f"{name} / window: {encoders[name] / encoders['window']:.3f}")
