@@ -27,8 +27,8 @@ def tiny_batch(tiny_root: Path):
 
 def test_there_are_the_papers_eight_experiments_and_ours() -> None:
     # the paper's eight, then ours (E9: E5 + rollout fine-tune); variants of them carry a
-    # suffix (E5s: E5 with the stateful encoder, E5ss and E5sr: trained on sequences; E5p: E5
-    # pulled toward its prior)
+    # suffix (E5s: E5 with the stateful encoder, E5ss and E5sr: trained on sequences, E5sre:
+    # re-encoding its rollouts; E5p: E5 pulled toward its prior)
     assert [f"E{i}" for i in range(1, 10)] == [e for e in EXPERIMENTS if e[1:].isdigit()]
 
 
@@ -42,12 +42,12 @@ def test_variant_forward(cfg, jsbsim_batch, experiment: str) -> None:
         pred = module.predict_window(batch)
     assert pred.mean.shape == (batch.size, STATE_DIM)
     assert torch.isfinite(pred.mean).all()
-    if experiment in ("E5", "E5s", "E5ss", "E5sr", "E5p", "E9"):  # with a Gaussian head
+    if experiment in ("E5", "E5s", "E5ss", "E5sr", "E5sre", "E5p", "E9"):  # a Gaussian head
         assert pred.std is not None and pred.std.shape == pred.mean.shape
         assert bool((pred.std > 0).all())
     else:
         assert pred.std is None
-    if experiment in ("E4", "E5", "E5s", "E5ss", "E5sr", "E5p", "E9"):  # the gated variants
+    if experiment in ("E4", "E5", "E5s", "E5ss", "E5sr", "E5sre", "E5p", "E9"):  # gated
         gate = pred.extras["gate"]
         assert gate.shape == (batch.size, 6)
         assert bool(((gate > 0) & (gate < 1)).all())

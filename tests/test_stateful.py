@@ -438,3 +438,17 @@ def test_an_evaluation_with_another_reencoding_period_is_written_apart(cfg, tmp_
     run(cfg("experiment=E5", "eval=false", f"paths.output_dir={e5}"))
     with pytest.raises(UserError, match=r"evaluation\.reencode_every=5 re-encodes"):
         evaluate_run(e5, asked)
+
+
+def test_e5sre_trains_as_e5s_and_reencodes_only_its_rollouts(cfg, tmp_path) -> None:
+    """Its 8-step training rollouts never reach a re-encoding: E5s's weights, bit for bit."""
+    from ustar.runs import load_run
+
+    weights = {}
+    for name in ("E5s", "E5sre"):
+        run(cfg(f"experiment={name}", "eval=false", f"paths.output_dir={tmp_path / name}"))
+        net = load_run(tmp_path / name)[1].net
+        weights[name] = net.state_dict()
+        assert net.reencode_every == (8 if name == "E5sre" else None)
+    assert weights["E5s"].keys() == weights["E5sre"].keys()
+    assert all(torch.equal(weights["E5s"][k], weights["E5sre"][k]) for k in weights["E5s"])
