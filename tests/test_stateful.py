@@ -441,14 +441,35 @@ def test_an_evaluation_with_another_reencoding_period_is_written_apart(cfg, tmp_
 
 
 def test_e5sre_trains_as_e5s_and_reencodes_only_its_rollouts(cfg, tmp_path) -> None:
-    """Its 8-step training rollouts never reach a re-encoding: E5s's weights, bit for bit."""
+    """Its 8-step training rollouts never reach a re-encoding: E5s's weights, bit for bit.
+
+    So E5sre evaluated with ``evaluation.reencode_every=never`` scores E5s's rollouts.
+    """
+    from ustar.errors import UserError
+    from ustar.eval.run import evaluate_run, evaluation_dir
     from ustar.runs import load_run
 
-    weights = {}
+    weights, scores = {}, {}
     for name in ("E5s", "E5sre"):
-        run(cfg(f"experiment={name}", "eval=false", f"paths.output_dir={tmp_path / name}"))
+        c = cfg(f"experiment={name}", "eval=false", f"paths.output_dir={tmp_path / name}")
+        run(c)
         net = load_run(tmp_path / name)[1].net
         weights[name] = net.state_dict()
         assert net.reencode_every == (8 if name == "E5sre" else None)
+        ev = to_plain(c.evaluation)
+        settings = {**ev, "subsets": ["test"], "reencode_every": "never",
+                    "figures": {**ev["figures"], "enabled": False},
+                    "rollout_uncertainty": {**ev["rollout_uncertainty"], "sampling": False}}
+        scores[name] = evaluate_run(tmp_path / name, settings)
     assert weights["E5s"].keys() == weights["E5sre"].keys()
     assert all(torch.equal(weights["E5s"][k], weights["E5sre"][k]) for k in weights["E5s"])
+    # never is E5s's own period (its own folder), E5sre's other one (reencode=never/)
+    assert evaluation_dir(tmp_path / "E5s", reencode_every="never") == tmp_path / "E5s" / "eval"
+    out = evaluation_dir(tmp_path / "E5sre", reencode_every="never")
+    assert out == tmp_path / "E5sre" / "eval" / "reencode=never"
+    assert (out / "metrics.json").is_file()
+    assert scores["E5sre"]["rollout/reencode_every"] is None
+    rollouts = [k for k in scores["E5s"] if k.startswith("test/") and "rollout" in k]
+    assert rollouts and all(scores["E5s"][k] == scores["E5sre"][k] for k in rollouts)
+    with pytest.raises(UserError, match=r"integer >= 1, never \(never re-encode\) or null"):
+        evaluate_run(tmp_path / "E5sre", {**settings, "reencode_every": "sometimes"})

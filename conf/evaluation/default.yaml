@@ -9,7 +9,7 @@ inputs:                             # what the model reads (ustar/data/inputs.py
   states: null                      # clean | observed; null: the run's training mode
   wind: null                        # true | estimated | withheld; null: the run's training mode
                                     # wind_estimate (defaults above): used when the run records none
-reencode_every: null                # stateful runs (E5s): rollout steps between re-encodings of the trailing window; null: the run's own (model.net.encoder.reencode_every); another value writes to eval/reencode=<R>/
+reencode_every: null                # stateful runs (E5s): rollout steps between re-encodings of the trailing window, or never; null: the run's own (model.net.encoder.reencode_every); another value writes to eval/reencode=<R>/
 batch_size: 4096                    # one-step windows per forward pass (no effect on results)
 horizons_s: [0.5, 1, 2, 5, 10, 20]  # standard 0.5 1 2 5 s, extended 10 20 s
 divergence:                         # a rollout state beyond any bound is "diverged" from then on

@@ -60,10 +60,14 @@ def _same_path(a: str | Path, b: str | Path) -> bool:
     return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
 
 
+#: ``evaluation.reencode_every``'s word for rollouts that never re-encode (null: the run's own)
+NEVER = "never"
+
+
 def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
                    subsets: Sequence[str] | None = None,
                    inputs: dict[str, Any] | None = None,
-                   reencode_every: int | None = None) -> Path:
+                   reencode_every: int | str | None = None) -> Path:
     """Where an evaluation of `run_dir` writes.
 
     ``RUN_DIR/eval/`` on the run's own dataset; ``RUN_DIR/eval_<dataset folder name>/``
@@ -87,7 +91,8 @@ def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
         if (ev.modes.states, ev.modes.wind) != (ev.trained.states, ev.trained.wind):
             base = base / f"inputs={ev.modes.states}+{ev.modes.wind}"
     encoder = ((raw.get("model") or {}).get("net") or {}).get("encoder") or {}
-    if reencode_every is not None and reencode_every != encoder.get("reencode_every"):
+    period = None if reencode_every == NEVER else reencode_every
+    if reencode_every is not None and period != encoder.get("reencode_every"):
         base = base / f"reencode={reencode_every}"
     return base / ("subset=" + "+".join(subsets)) if subsets else base
 
@@ -111,14 +116,15 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     net = module.net
     sampled = wants_sampling(net, settings)  # rollout-uncertainty settings refused up front
     reencode = settings.get("reencode_every")
-    problem = check_reencode(net.stateful, reencode, "evaluation.reencode_every")
+    problem = check_reencode(net.stateful, reencode, "evaluation.reencode_every", NEVER)
     if problem:
         raise ConfigError(problem)
-    if reencode is not None and reencode != net.reencode_every:
+    period = None if reencode == NEVER else reencode
+    if reencode is not None and period != net.reencode_every:
         # the rollouts of another re-encoding period than the run's own; the one-step
         # predictions are the same. Its stored rollout calibration was fitted on the run's
         # own rollouts, so sampled rollouts are skipped, as in another input mode.
-        net.encoder.reencode_every = int(reencode)
+        net.encoder.reencode_every = period
         sampled = False
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])

@@ -211,13 +211,20 @@ def check_stateful(spec: dict[str, object]) -> str | None:
 
 
 def check_reencode(stateful: object, every: object,
-                   key: str = "model.net.encoder.reencode_every") -> str | None:
-    """Why `key` (the rollout steps between re-encodings) cannot be `every`, or None if it can."""
+                   key: str = "model.net.encoder.reencode_every", never: str | None = None
+                   ) -> str | None:
+    """Why `key` (the rollout steps between re-encodings) cannot be `every`, or None if it can.
+
+    `never`: the word that `key` takes for "never re-encode" (an evaluation's, whose null
+    means the run's own period); None: null says never.
+    """
     if every is None:
         return None
-    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
-        return (f"{key}={every!r}: the rollout steps between re-encodings must be an "
-                "integer >= 1, or null (never re-encode)")
+    valid = "integer >= 1, " + (f"{never} (never re-encode) or null (the run's own period)"
+                                if never else "or null (never re-encode)")
+    says_never = never is not None and every == never
+    if not says_never and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
+        return f"{key}={every!r}: the rollout steps between re-encodings must be an {valid}"
     if not stateful:
         return (f"{key}={every} re-encodes a stateful rollout's window, and this encoder is "
                 "not stateful (it re-encodes every step anyway): use a model/encoder="
