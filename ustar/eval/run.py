@@ -64,6 +64,11 @@ def _same_path(a: str | Path, b: str | Path) -> bool:
 NEVER = "never"
 
 
+def reencode_period(asked: int | str) -> int | None:
+    """The re-encoding period that ``evaluation.reencode_every`` = `asked` (not null) sets."""
+    return None if asked == NEVER else int(asked)
+
+
 def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
                    subsets: Sequence[str] | None = None,
                    inputs: dict[str, Any] | None = None,
@@ -91,8 +96,8 @@ def evaluation_dir(run_dir: str | Path, data_root: str | None = None,
         if (ev.modes.states, ev.modes.wind) != (ev.trained.states, ev.trained.wind):
             base = base / f"inputs={ev.modes.states}+{ev.modes.wind}"
     encoder = ((raw.get("model") or {}).get("net") or {}).get("encoder") or {}
-    period = None if reencode_every == NEVER else reencode_every
-    if reencode_every is not None and period != encoder.get("reencode_every"):
+    if reencode_every is not None and \
+            reencode_period(reencode_every) != encoder.get("reencode_every"):
         base = base / f"reencode={reencode_every}"
     return base / ("subset=" + "+".join(subsets)) if subsets else base
 
@@ -119,12 +124,11 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     problem = check_reencode(net.stateful, reencode, "evaluation.reencode_every", NEVER)
     if problem:
         raise ConfigError(problem)
-    period = None if reencode == NEVER else reencode
-    if reencode is not None and period != net.reencode_every:
+    if reencode is not None and reencode_period(reencode) != net.reencode_every:
         # the rollouts of another re-encoding period than the run's own; the one-step
         # predictions are the same. Its stored rollout calibration was fitted on the run's
         # own rollouts, so sampled rollouts are skipped, as in another input mode.
-        net.encoder.reencode_every = period
+        net.encoder.reencode_every = reencode_period(reencode)
         sampled = False
     root = data_root or cfg.data.root
     wanted = list(subsets or settings["subsets"])

@@ -261,7 +261,7 @@ class NextStatePredictor(nn.Module):
         Set by ``model.net.encoder.reencode_every`` (or ``evaluation.reencode_every`` for an
         evaluation); see `ustar.models.rollout.rollout`.
         """
-        return getattr(self.encoder, "reencode_every", None) if self.stateful else None
+        return self.encoder.reencode_every if self.stateful else None  # type: ignore[union-attr]
 
     def begin(self, states: Tensor, controls: Tensor, wind: Tensor
               ) -> tuple[Prediction, StreamState]:

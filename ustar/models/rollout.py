@@ -75,7 +75,7 @@ def rollout(net: Predictor, states: Tensor, controls: Tensor, wind: Tensor, step
     preds: list[Prediction] = []
     fed: list[Tensor] = []
     stateful = bool(getattr(net, "stateful", False))
-    reencode = getattr(net, "reencode_every", None) if stateful else None
+    reencode = getattr(net, "reencode_every", None)  # None unless stateful
     windowed = not stateful or reencode is not None  # the trailing window is kept
     buffer = None
     if not torch.is_grad_enabled() and windowed:
