@@ -3,7 +3,9 @@
 For each metric: E1's value, each variant's seed mean, and its paired difference against E1
 with the two intervals of summary.csv: [seed t] over training seeds and [episodes], the
 paired episode bootstrap over the test episodes. A difference whose two intervals both lie
-below 0 is marked "wins", both above 0 "loses".
+below 0 is marked "wins", both above 0 "loses". Coverage (``picp*``) gets no verdict: it is
+best at its nominal level, so the sign of a difference says nothing about which is better
+(``ustar.eval.summary.metric_direction``).
 
     python docs/results_data/against_e1.py SWEEP/summary.csv --variants E5 E9
     python docs/results_data/against_e1.py SUMMARY --variants E5s --baseline E5 --reference
@@ -12,7 +14,7 @@ below 0 is marked "wins", both above 0 "loses".
 ``mean_diff`` columns) instead of its baseline (E1; the ``base_`` columns). ``--compact``: one
 row per variant and one column per metric, each cell the difference and its verdict ("wins"
 or "loses" when both intervals exclude 0; "wins on seeds" / "loses on seeds" when only the
-seed interval does), the intervals left to summary.md.
+seed interval does; coverage cells carry no verdict), the intervals left to summary.md.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import argparse
 import csv
 import math
 from pathlib import Path
+
+from ustar.eval.summary import metric_direction
 
 
 def fmt(x: float) -> str:
@@ -62,6 +66,9 @@ def main() -> None:
                 if math.isnan(d):
                     cells.append("–")
                     continue
+                if metric_direction(m) is None:
+                    cells.append(f"{d:+.3g}")
+                    continue
                 lo, hi = num(r, f"{p}diff_ci_low"), num(r, f"{p}diff_ci_high")
                 blo, bhi = num(r, f"{p}diff_boot_low"), num(r, f"{p}diff_boot_high")
                 word = ("**wins**" if hi < 0 and bhi < 0 else "**loses**" if lo > 0 and blo > 0
@@ -88,7 +95,9 @@ def main() -> None:
                 continue
             lo, hi = num(r, f"{p}diff_ci_low"), num(r, f"{p}diff_ci_high")
             blo, bhi = num(r, f"{p}diff_boot_low"), num(r, f"{p}diff_boot_high")
-            verdict = ("wins" if hi < 0 and bhi < 0 else "loses" if lo > 0 and blo > 0 else "")
+            verdict = ("" if metric_direction(m) is None
+                       else "wins" if hi < 0 and bhi < 0 else "loses" if lo > 0 and blo > 0
+                       else "")
             # the paired bootstrap keeps only the episodes both sides have: where that drops
             # some, its own estimate and episode count go beside its interval
             paired = (f"{num(r, f'{p}diff_boot_estimate'):+.3g} on "
