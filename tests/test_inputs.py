@@ -181,6 +181,44 @@ def test_ood_noise_equals_test_under_clean_inputs_and_differs_under_observed(
     assert c["s/rollout_rmse@2s"] != a["s/rollout_rmse@2s"]
 
 
+def test_multi_start_rollouts_begin_from_the_input_mode_and_score_the_clean_truth(
+        cfg, episodes, settings) -> None:
+    from ustar.eval.multistart import deterministic_rollouts, subset_starts
+    from ustar.models.rollout import rollout
+
+    test = [with_obs(e, noise=0.05, dropped=(3, 60, 61)) for e in episodes["test"][:2]]
+    net = build(cfg("experiment=E2").model).net
+    net.norm.set(fit_statistics(episodes["train"], H))
+    quick = {**settings, "multi_start": {**settings["multi_start"], "enabled": True,
+                                         "start_every_s": 0.5, "horizon_s": 0.6}}
+    starts = subset_starts(test, H, net.dt, quick)
+    assert len(starts) > 4
+    modes = InputModes("observed", "estimated", WindEstimate(5.0, 0.5, 0.3, False))
+    pred, truth = deterministic_rollouts(net, test, starts, H, quick["divergence"], 3,
+                                         torch.device("cpu"), modes, seed=42)
+    for j in (0, len(starts) - 1):  # each start by hand: its own observed history and wind
+        s = starts[j]
+        states, wind = episode_inputs(test[s.episode], modes, 42)
+        t = lambda x: torch.from_numpy(x[None]).float()  # noqa: E731
+        a, b = s.index - H, s.index + s.steps - 1
+        want = rollout(net, t(states[a:s.index]), t(test[s.episode].controls[a:b]),
+                       t(wind[a:b]), s.steps)["mean"][0].detach().double().numpy()
+        np.testing.assert_allclose(pred[j, :s.steps], want, rtol=1e-5, atol=1e-5)
+        np.testing.assert_array_equal(truth[j, :s.steps],
+                                      test[s.episode].states[s.index:s.index + s.steps])
+    clean, _ = deterministic_rollouts(net, test, starts, H, quick["divergence"], 3,
+                                      torch.device("cpu"))
+    assert not np.allclose(clean, pred)  # the observed warm starts and wind moved them
+    default, _ = deterministic_rollouts(net, test, starts, H, quick["divergence"], 3,
+                                        torch.device("cpu"), InputModes(), seed=42)
+    np.testing.assert_array_equal(default, clean)
+    # evaluate_subset scores them as the subset's ms_ keys in that mode
+    m = evaluate_subset(net, "s", test, H, quick, inputs=OBSERVED, seed=42).metrics
+    c = evaluate_subset(net, "s", test, H, quick, seed=42).metrics
+    assert np.isfinite(m["s/ms_rollout_rmse@0.5s"])
+    assert m["s/ms_rollout_rmse@0.5s"] != c["s/ms_rollout_rmse@0.5s"]
+
+
 def test_unknown_mode_is_a_config_error(tiny_root: Path, cfg) -> None:
     from ustar.cli.train import validate
 

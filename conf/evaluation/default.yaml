@@ -35,7 +35,7 @@ calibration:                        # post-hoc one-step calibration, fitted on v
   min_factor: 1.0e-6                # floor of a fitted scale/quantile [sigma]: exact val predictions keep a positive interval
 multi_start:                        # rollouts from several starts per episode (docs/evaluation.md "Multi-start rollouts")
   enabled: true                     # deterministic <subset>/ms_... metrics of every run (the grid also serves rollout_uncertainty)
-  start_every_s: 5.0                # a start every 5 s from the first warm start, each with its own clean H-sample history
+  start_every_s: 5.0                # a start every 5 s from the first warm start, each with its own H-sample history (in the evaluation's input modes)
   horizon_s: 20.0                   # each start rolled 20 s (an episode shorter than that: one start, to its end)
   batch_starts: 64                  # starts per forward pass of the deterministic rollouts: speed only, same results
 rollout_uncertainty:                # rollout intervals per horizon and group (docs/uncertainty.md "Rollout uncertainty")

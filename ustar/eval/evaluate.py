@@ -208,7 +208,8 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
     if "std" in pred:
         coverage_rows(results, split, state_std, settings["uncertainty"], calibration)
     done("rollouts")
-    ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings)
+    ms_m, ms_rows = multistart_subset(net, name, episodes, history, state_std, settings,
+                                      inputs, seed)
     done("multi-start" if (settings.get("multi_start") or {}).get("enabled") else
          "multi-start (off)")
     m.update(ms_m)
@@ -222,12 +223,13 @@ def evaluate_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episo
 
 
 def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Episode],
-                      history: int, state_std: np.ndarray, settings: dict[str, Any]
+                      history: int, state_std: np.ndarray, settings: dict[str, Any],
+                      inputs: InputModes | None = None, seed: int = 0
                       ) -> tuple[dict[str, float], dict[int, dict[str, float]]]:
     """Deterministic multi-start rollouts (``evaluation.multi_start``): metrics, per-episode rows.
 
     The subset's ``<name>/ms_...`` metrics and per-episode rows (`ustar.eval.multistart`); none
-    when disabled or no episode holds a start.
+    when disabled or no episode holds a start. `inputs` and `seed` as in `rollout_episodes`.
     """
     ms = settings.get("multi_start") or {}
     if not ms.get("enabled", False):
@@ -238,7 +240,7 @@ def multistart_subset(net: NextStatePredictor, name: str, episodes: Sequence[Epi
     device = net.norm.state_mean.device
     pred, truth = deterministic_rollouts(net, episodes, starts, history,
                                          settings["divergence"], int(ms["batch_starts"]),
-                                         device)
+                                         device, inputs, seed)
     return multistart_metrics(f"{name}/", pred, truth, starts, state_std, net.dt,
                               settings["horizons_s"])
 

@@ -1,14 +1,15 @@
 """Rollout starts and trajectory metrics shared by the point and the uncertainty evaluation.
 
-A *start* is a point of an episode where a rollout begins from the clean record (the H
-samples before it are its warm start). `rollout_starts` places them every
-``evaluation.multi_start.start_every_s`` from the first warm start on, each rolled
-``evaluation.multi_start.horizon_s``; the deterministic multi-start metrics
-(`multistart_metrics`, keys ``<subset>/ms_...``) and the rollout-uncertainty scoring
-(`ustar.eval.rollout_uncertainty`) use the same grid. `trajectory_metrics` is the one
-definition of the horizon metrics (instantaneous error at h and RMSE over [0, h], pooled
-over the trajectories that reach h) for whole-episode rollouts, multi-start rollouts and
-single episodes (per_episode.csv).
+A *start* is a point of an episode where a rollout begins from the record (the H samples
+before it are its warm start: the clean states, or in another input mode what the network
+reads, `ustar.data.inputs.episode_inputs`; the truth it is scored on is always clean).
+`rollout_starts` places them every ``evaluation.multi_start.start_every_s`` from the first
+warm start on, each rolled ``evaluation.multi_start.horizon_s``; the deterministic
+multi-start metrics (`multistart_metrics`, keys ``<subset>/ms_...``) and the
+rollout-uncertainty scoring (`ustar.eval.rollout_uncertainty`) use the same grid.
+`trajectory_metrics` is the one definition of the horizon metrics (instantaneous error at h
+and RMSE over [0, h], pooled over the trajectories that reach h) for whole-episode rollouts,
+multi-start rollouts and single episodes (per_episode.csv).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import torch
 
 from ustar.channels import STATE_NAMES
 from ustar.data.episodes import Episode
+from ustar.data.inputs import InputModes, episode_inputs
 from ustar.errors import UserError
 from ustar.models.rollout import Predictor, rollout
 from ustar.types import ATTITUDE, POSITION_SLICE, PSI_INDEX, RATES, VELOCITY
@@ -113,16 +115,34 @@ def start_batches(starts: Sequence[Start], batch: int) -> list[list[int]]:
 
 
 def start_inputs(episodes: Sequence[Episode], starts: Sequence[Start], history: int,
-                 device: torch.device
+                 device: torch.device,
+                 given: Sequence[tuple[np.ndarray, np.ndarray]] | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
-    """Warm starts, the record of controls and wind, and the true states of equal-step starts."""
+    """Warm starts, the record of controls and wind, and the true states of equal-step starts.
+
+    `given`: each episode's (states, wind) as the network reads them (`episode_inputs`);
+    None: the clean states and the true wind. The true states are the clean record either way.
+    """
     n = starts[0].steps
-    def cut(key: str, a: int, b: int) -> np.ndarray:
-        return np.stack([getattr(episodes[s.episode], key)[s.index + a:s.index + b]
-                         for s in starts])
+    def cut(arrays: Sequence[np.ndarray], a: int, b: int) -> np.ndarray:
+        return np.stack([arrays[s.episode][s.index + a:s.index + b] for s in starts])
+    clean = [e.states for e in episodes]
+    states = clean if given is None else [g[0] for g in given]
+    wind = [e.wind for e in episodes] if given is None else [g[1] for g in given]
     t = lambda x: torch.from_numpy(x).float().to(device)  # noqa: E731
-    return (t(cut("states", -history, 0)), t(cut("controls", -history, n - 1)),
-            t(cut("wind", -history, n - 1)), cut("states", 0, n).astype(np.float64))
+    return (t(cut(states, -history, 0)), t(cut([e.controls for e in episodes], -history, n - 1)),
+            t(cut(wind, -history, n - 1)), cut(clean, 0, n).astype(np.float64))
+
+
+def episodes_given(episodes: Sequence[Episode], inputs: InputModes | None, seed: int
+                   ) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """Each episode's (states, wind) in `inputs` for `start_inputs`; None in the clean default.
+
+    `seed`: the dataset's (its manifest's), for the estimated wind.
+    """
+    if inputs is None or inputs.default:
+        return None
+    return [episode_inputs(e, inputs, seed) for e in episodes]
 
 
 def cut_diverged(pred: np.ndarray, truth: np.ndarray, limits: Mapping[str, float]) -> np.ndarray:
@@ -134,17 +154,21 @@ def cut_diverged(pred: np.ndarray, truth: np.ndarray, limits: Mapping[str, float
 @torch.no_grad()
 def deterministic_rollouts(net: Predictor, episodes: Sequence[Episode], starts: list[Start],
                            history: int, limits: Mapping[str, float], batch_starts: int,
-                           device: torch.device) -> tuple[np.ndarray, np.ndarray]:
+                           device: torch.device, inputs: InputModes | None = None,
+                           seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The mean rollout from every start, NaN after divergence, and the truth (B, n, 12).
 
-    Starts of equal length go through the model `batch_starts` at a time.
+    Starts of equal length go through the model `batch_starts` at a time. `inputs`: what the
+    warm starts and the wind hold (`ustar.data.inputs`; None: clean states, true wind), as
+    in the whole-episode rollouts; `seed` the dataset's.
     """
     n_max = max(s.steps for s in starts)
     pred = np.full((len(starts), n_max, len(STATE_NAMES)), np.nan)
     truth = pred.copy()
+    given = episodes_given(episodes, inputs, seed)
     for idx in start_batches(starts, batch_starts):
         group = [starts[j] for j in idx]
-        s, c, w, tr = start_inputs(episodes, group, history, device)
+        s, c, w, tr = start_inputs(episodes, group, history, device, given)
         n = group[0].steps
         mean = rollout(net, s, c, w, n)["mean"].double().cpu().numpy()
         pred[idx, :n] = cut_diverged(mean, tr, limits)

@@ -147,10 +147,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         for s in wanted:
             require_observed(dataset.episodes(s), f"{root}/{s}")
     seed = int(dataset.manifest.get("seed") or 0)
-    if not ev.applied.default:  # multi-start and sampled rollouts read clean inputs only
+    if not ev.applied.default:  # sampled rollouts and their val fit read clean inputs only
         sampled = False
-        settings = {**settings, "multi_start": {**settings.get("multi_start", {}),
-                                                "enabled": False}}
     out = Path(out_dir) if out_dir is not None else evaluation_dir(
         run_dir, data_root, inputs=settings.get("inputs"), reencode_every=reencode)
     (out / "figures").mkdir(parents=True, exist_ok=True)
