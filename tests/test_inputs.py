@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -315,12 +316,20 @@ def test_an_observed_runs_calibration_is_fitted_on_observed_val_inputs(
     run_dir = tmp_path / "e5obs"
     run(cfg("experiment=E5", "budget.epoch_scale=0.05", "data.inputs.states=observed",
             "eval=false", f"data.root={root}", f"paths.output_dir={run_dir}"))
-    quick = {**settings, "subsets": ["test"], "figures": {**settings["figures"],
-                                                          "enabled": False}}
+    quick = {**settings, "subsets": ["test"], "horizons_s": [0.5, 1],
+             "figures": {**settings["figures"], "enabled": False},
+             "multi_start": {**settings["multi_start"], "start_every_s": 0.5, "horizon_s": 1.0},
+             "rollout_uncertainty": {**settings["rollout_uncertainty"], "particles": 4,
+                                     "batch_starts": 64},
+             "cost": {**settings["cost"], "repeats": 1, "warmup": 0}}
     got = evaluate_run(run_dir, quick)
     assert got["calibration/fitted_inputs"] == "states=observed,wind=true"
     saved = json.loads(calibration_path(run_dir).read_text())
     assert saved["fitted_on"]["inputs"] == "states=observed,wind=true"
+    # its sampled rollouts too: fitted on observed val rollouts, scored on observed test ones
+    assert saved["rollout"]["fitted_on"]["inputs"] == "states=observed,wind=true"
+    assert math.isfinite(got["test/rollout_picp95@1s/velocity"])
+    assert math.isfinite(got["test/ms_rollout_rmse@1s"])
     # the stored scales are the fit on observed val windows, not on clean ones
     run_cfg, module, _ = load_run(run_dir)
     net = module.net.eval()
@@ -340,3 +349,13 @@ def test_an_observed_runs_calibration_is_fitted_on_observed_val_inputs(
     again = evaluate_run(run_dir, quick)
     assert again["calibration/factor/u"] != 123.0
     assert again["calibration/fitted_inputs"] == "states=observed,wind=true"
+    # a rollout fit sampled on clean val inputs (no inputs key) is refitted alone
+    saved = json.loads(calibration_path(run_dir).read_text())
+    saved["rollout"]["fitted_on"].pop("inputs")
+    calibration_path(run_dir).write_text(json.dumps(saved))
+    third = evaluate_run(run_dir, quick)
+    refit = json.loads(calibration_path(run_dir).read_text())
+    assert refit["rollout"]["fitted_on"]["inputs"] == "states=observed,wind=true"
+    assert refit["one_step"] == saved["one_step"]  # the one-step part is kept
+    assert third["test/rollout_picp95@1s/velocity"] == \
+        again["test/rollout_picp95@1s/velocity"]

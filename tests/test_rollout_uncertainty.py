@@ -88,6 +88,31 @@ def test_zero_variance_sampling_equals_the_deterministic_rollout_exactly() -> No
     assert torch.equal(a, b) and not torch.equal(a[:, 0], a[:, 1])
 
 
+def test_sampling_reads_the_input_mode_like_the_deterministic_rollouts() -> None:
+    from ustar.channels import STATE_NAMES
+    from ustar.data.inputs import InputModes, WindEstimate
+    from ustar.eval.multistart import deterministic_rollouts
+
+    net = ToyAR(sigma=0.0)
+    eps = toy_episodes(4, 6 + 20, net, seed=2)
+    rng = np.random.default_rng(5)
+    for e in eps:  # noisy obs_* columns with a dropout, a wind to estimate
+        e.wind = rng.normal(0, 2.0, size=(e.length, 3))
+        obs = e.states + rng.normal(0, 0.3, size=e.states.shape)
+        e.extra = {**{f"obs_{n}": obs[:, i] for i, n in enumerate(STATE_NAMES)},
+                   "obs_available": np.r_[np.ones(3), 0.0, np.ones(e.length - 4)]}
+    starts = rollout_starts(eps, 6, every=7, steps=12)
+    modes = InputModes("observed", "estimated", WindEstimate(1.0, 0.5, 0.3, False))
+    m = sampled_moments(net, eps, starts, 6, 3, subset_generator(0, "toy", CPU), LIMITS, 2,
+                        CPU, modes, seed=9)
+    det, truth = deterministic_rollouts(net, eps, starts, 6, LIMITS, 5, CPU, modes, seed=9)
+    np.testing.assert_array_equal(m.center, det)  # zero variance: every particle the mean
+    np.testing.assert_array_equal(m.truth, truth)  # scored on the clean states
+    clean = sampled_moments(net, eps, starts, 6, 3, subset_generator(0, "toy", CPU), LIMITS,
+                            2, CPU)
+    assert not np.allclose(clean.center, m.center)
+
+
 def test_sampling_a_model_without_variance_head_points_to_the_ensemble() -> None:
     def deterministic(states: Tensor, controls: Tensor, wind: Tensor) -> Prediction:
         return Prediction(mean=states[:, -1])

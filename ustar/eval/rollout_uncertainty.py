@@ -31,6 +31,7 @@ horizons (the fan chart draws every step) the scale is interpolated linearly in 
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -43,8 +44,10 @@ import torch
 
 from ustar.channels import STATE_NAMES, UNCERTAINTY_GROUPS, UNITS
 from ustar.data.episodes import Episode, load_dataset
+from ustar.data.inputs import InputModes
 from ustar.errors import UserError
 from ustar.eval.calibration import (
+    DEFAULT_INPUTS,
     FIT_SUBSET,
     Calibration,
     CalibrationError,
@@ -55,11 +58,20 @@ from ustar.eval.calibration import (
     save_calibration,
 )
 from ustar.eval.calibration import check_settings as check_calibration
-from ustar.eval.multistart import Start, cut_diverged, start_batches, start_inputs, subset_starts
+from ustar.eval.multistart import (
+    Start,
+    cut_diverged,
+    episodes_given,
+    start_batches,
+    start_inputs,
+    subset_starts,
+)
 from ustar.eval.multistart import check_settings as check_starts
 from ustar.metrics.functional import gaussian_z
 from ustar.models.rollout import NoVarianceHeadError, Predictor, sample_rollout
 from ustar.runs import check_own_data
+
+log = logging.getLogger(__name__)
 
 #: The disjoint groups the rollout calibration pools (the dynamic group is velocity + rates).
 FIT_GROUPS = ("velocity", "rates", "attitude", "position")
@@ -116,17 +128,21 @@ def subset_generator(seed: int, subset: str, device: torch.device) -> torch.Gene
 def sampled_moments(net: Predictor, episodes: Sequence[Episode], starts: list[Start],
                     history: int, particles: int, generator: torch.Generator,
                     limits: Mapping[str, float], batch_starts: int,
-                    device: torch.device) -> Moments:
+                    device: torch.device, inputs: InputModes | None = None,
+                    seed: int = 0) -> Moments:
     """Trajectory sampling from every start: the particles' mean and std (ddof 1) per step.
 
     A particle is cut at its divergence (SPEC §4 limits) and leaves the moments from then
     on; `diverged` counts it. Starts are batched `batch_starts` at a time, times
     `particles` rows (the batch size changes which draw goes where, not their law).
+    `inputs`: what the warm starts and the wind hold (None: clean states, true wind; as in
+    `ustar.eval.multistart.deterministic_rollouts`), `seed` the dataset's.
     """
     out = _empty(starts)
+    given = episodes_given(episodes, inputs, seed)
     for idx in start_batches(starts, batch_starts):
         group = [starts[j] for j in idx]
-        s, c, w, truth = start_inputs(episodes, group, history, device)
+        s, c, w, truth = start_inputs(episodes, group, history, device, given)
         n = group[0].steps
         x = sample_rollout(net, s, c, w, n, particles, generator).double().cpu().numpy()
         x = cut_diverged(x, truth[:, None], limits)  # (b, N, n, 12)
@@ -395,15 +411,20 @@ def fit_on_val(moments_of: MomentsOf, val: Sequence[Episode], history: int, dt: 
                                    fitted_on)
 
 
-def sampler(net: Any, history: int, settings: Mapping[str, Any]) -> MomentsOf:
-    """`moments_of` by trajectory sampling of `net` (seeded per subset)."""
+def sampler(net: Any, history: int, settings: Mapping[str, Any],
+            inputs: InputModes | None = None, seed: int = 0) -> MomentsOf:
+    """`moments_of` by trajectory sampling of `net` (seeded per subset) in `inputs`.
+
+    `inputs` and `seed` (the dataset's) as in `sampled_moments`.
+    """
     r = settings["rollout_uncertainty"]
     device = net.norm.state_mean.device
 
     def moments_of(name: str, episodes: Sequence[Episode], starts: list[Start]) -> Moments:
         g = subset_generator(int(r["seed"]), name, device)
         return sampled_moments(net, episodes, starts, history, int(r["particles"]), g,
-                               settings["divergence"], int(r["batch_starts"]), device)
+                               settings["divergence"], int(r["batch_starts"]), device,
+                               inputs, seed)
     return moments_of
 
 
@@ -422,29 +443,42 @@ def wants_sampling(net: Any, settings: Mapping[str, Any]) -> bool:
     return bool(mode) and net.probabilistic
 
 
+def fitted_inputs(fit: Mapping[str, Any]) -> str:
+    """The input modes a stored rollout fit was sampled in (no key: clean, true wind)."""
+    on = fit.get("fitted_on")
+    return str(on.get("inputs", DEFAULT_INPUTS)) if isinstance(on, Mapping) else DEFAULT_INPUTS
+
+
 def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
                           subsets: Mapping[str, Sequence[Episode]],
                           settings: Mapping[str, Any],
-                          progress: Callable[[str], None] | None = None
+                          progress: Callable[[str], None] | None = None,
+                          inputs: InputModes | None = None, seed: int = 0
                           ) -> RolloutUncertainty | None:
     """`evaluate_run`'s hook: sampled rollout intervals of every subset, raw and calibrated.
 
     The calibration is the ``rollout`` part of RUN_DIR/calibration.json: loaded, or fitted
-    on the val episodes of the run's own dataset and saved (kept beside the one-step part).
-    None when the model is not sampled (`wants_sampling`). `progress` is called with each
-    subset's name (val for the fit) once its rollouts are sampled.
+    on the val episodes of the run's own dataset in the run's own input modes (as the
+    one-step part: the model as it is used) and saved beside the one-step part; a stored fit
+    made in other input modes is refitted. The subsets are sampled in `inputs` (None:
+    clean states, true wind; `seed` their dataset's): a cross-mode evaluation applies the
+    run's calibration, as its one-step intervals do. None when the model is not sampled
+    (`wants_sampling`). `progress` is called with each subset's name (val for the fit) once
+    its rollouts are sampled.
     """
     if not wants_sampling(net, settings):
         return None
     history, dt = int(cfg.data.history), float(net.dt)
     state_std = net.norm.state_std.double().cpu().numpy()
-    sample = sampler(net, history, settings)
+    own = run_inputs(cfg)
 
-    def moments_of(name: str, episodes: Sequence[Episode], starts: Any) -> Moments:
-        m = sample(name, episodes, starts)
-        if progress is not None:
-            progress(name)
-        return m
+    def tracked(sample: MomentsOf) -> MomentsOf:
+        def moments_of(name: str, episodes: Sequence[Episode], starts: Any) -> Moments:
+            m = sample(name, episodes, starts)
+            if progress is not None:
+                progress(name)
+            return m
+        return moments_of
 
     c = check_calibration(settings)
     fit = None
@@ -457,6 +491,12 @@ def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
                 raise
             cal = None
         fit = None if cal is None or c["refit"] else cal.rollout
+        if fit is not None and fitted_inputs(fit) != own.label:
+            # a fit without the key was sampled on clean val inputs (before the rollouts
+            # read the run's input modes)
+            log.info("%s's rollout part was fitted with inputs %s, the run reads %s: "
+                     "refitting it", run_dir, fitted_inputs(fit), own.label)
+            fit = None
         if fit is not None:
             scale_table(fit, settings["horizons_s"],
                         float(settings["rollout_uncertainty"]["coverage"]))  # refuse misfits
@@ -466,17 +506,21 @@ def evaluate_run_rollouts(run_dir: Any, cfg: Any, net: Any, ckpt: Any,
             val = load_dataset(root, [FIT_SUBSET], verify=bool(cfg.data.get("verify", True)))
             episodes = val.episodes(FIT_SUBSET)
             r = settings["rollout_uncertainty"]
-            fit = fit_on_val(moments_of, episodes, history, dt, settings, {
+            fit_sample = sampler(net, history, settings, own, int(val.manifest.get("seed") or 0))
+            fit = fit_on_val(tracked(fit_sample), episodes, history, dt, settings, {
                 "subset": FIT_SUBSET, "episodes": [e.id for e in episodes],
                 "data_root": str(root), "particles": int(r["particles"]),
                 "seed": int(r["seed"]),
-                "start_every_s": float(settings["multi_start"]["start_every_s"])})
+                "start_every_s": float(settings["multi_start"]["start_every_s"]),
+                # written only for realistic inputs, as the file's own fitted_on
+                **({} if own.label == DEFAULT_INPUTS else {"inputs": own.label})})
             fitted = cal.fitted_on if cal is not None else FittedOn(
                 FIT_SUBSET, [e.id for e in episodes], str(root),
                 run_inputs(cfg).label)
             save_calibration(run_dir, Calibration(identity, fitted,
                                                   None if cal is None else cal.one_step, fit))
-    return score_subsets(moments_of, subsets, history, dt, state_std, settings, fit)
+    return score_subsets(tracked(sampler(net, history, settings, inputs, seed)), subsets,
+                         history, dt, state_std, settings, fit)
 
 
 # --------------------------------------------------------------------------- figures

@@ -127,7 +127,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
     if reencode is not None and reencode_period(reencode) != net.reencode_every:
         # the rollouts of another re-encoding period than the run's own; the one-step
         # predictions are the same. Its stored rollout calibration was fitted on the run's
-        # own rollouts, so sampled rollouts are skipped, as in another input mode.
+        # own rollouts (and one fitted here would be fitted with R), so sampled rollouts
+        # are skipped.
         net.encoder.reencode_every = reencode_period(reencode)
         sampled = False
     root = data_root or cfg.data.root
@@ -147,8 +148,6 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
         for s in wanted:
             require_observed(dataset.episodes(s), f"{root}/{s}")
     seed = int(dataset.manifest.get("seed") or 0)
-    if not ev.applied.default:  # sampled rollouts and their val fit read clean inputs only
-        sampled = False
     out = Path(out_dir) if out_dir is not None else evaluation_dir(
         run_dir, data_root, inputs=settings.get("inputs"), reencode_every=reencode)
     (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -196,7 +195,8 @@ def evaluate_run(run_dir: str | Path, settings: dict[str, Any],
             left = bar.n + 1 + len(wanted)  # the val fit (or its stored result) and each subset
             rollouts = evaluate_run_rollouts(
                 run_dir, cfg, net, ckpt, {s: dataset.episodes(s) for s in wanted}, settings,
-                progress=lambda name: done(f"{name} sampled rollouts"))
+                progress=lambda name: done(f"{name} sampled rollouts"), inputs=ev.applied,
+                seed=seed)
             if bar.n < left:  # a stored fit (or a subset without a start): no sampling
                 bar.set_postfix_str("stored rollout fit", refresh=False)
                 bar.update(left - bar.n)
