@@ -8,6 +8,9 @@ training seeds. Also writes the numbers as CSV (``--csv``).
 
     python docs/results_data/input_mode_tables.py --root /work/sweeps/R \
         --csv docs/results_data/input_modes_quick.csv
+
+``--keys``: other metrics than the default four (the multi-start ``ms_rollout_rmse@20s``
+exists in every input mode since 2026-12-25; older observed-mode evaluations lack it).
 """
 
 from __future__ import annotations
@@ -57,7 +60,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, required=True, help="folder of the sweeps")
     ap.add_argument("--csv", type=Path, default=None)
+    ap.add_argument("--keys", nargs="+", default=list(KEYS),
+                    help="the metrics (without the subset), e.g. add ms_rollout_rmse@20s")
     a = ap.parse_args()
+    keys = tuple(a.keys)
     rows = []
     cells: dict[tuple[str, str, str, str], list[float]] = {}
     runs = {("E1", "clean"): {42: a.root / "E1"}}
@@ -72,29 +78,29 @@ def main() -> None:
                 if m is None:
                     continue
                 for sub in SUBSETS:
-                    for k in KEYS:
+                    for k in keys:
                         if f"{sub}/{k}" in m:
                             cells.setdefault((variant, trained, evaluated, f"{sub}/{k}"),
                                              []).append((seed, m[f"{sub}/{k}"]))
-    print("| variant | trained on | evaluated on | seeds | subset | " + " | ".join(KEYS) + " |")
-    print("|---|---|---|---|---|" + "---|" * len(KEYS))
+    print("| variant | trained on | evaluated on | seeds | subset | " + " | ".join(keys) + " |")
+    print("|---|---|---|---|---|" + "---|" * len(keys))
     for variant, trained in runs:
         for evaluated in ("clean", "observed"):
             for sub in SUBSETS:
-                vals = [cells.get((variant, trained, evaluated, f"{sub}/{k}"), []) for k in KEYS]
+                vals = [cells.get((variant, trained, evaluated, f"{sub}/{k}"), []) for k in keys]
                 if not any(vals):
                     continue
                 n = len(vals[0])
                 means = [sum(v for _, v in c) / len(c) if c else float("nan") for c in vals]
                 print(f"| {variant} | {trained} | {evaluated} | {n} | {sub} | "
                       + " | ".join(f"{x:.4g}" for x in means) + " |")
-                for k, c in zip(KEYS, vals):
+                for k, c in zip(keys, vals):
                     for seed, v in c:
                         rows.append([variant, trained, evaluated, sub, k, seed, v])
     # paired differences over seeds: what observed inputs cost, what observed training wins back
     print("\nPaired differences, 95 % t interval over training seeds:\n")
-    print("| comparison | subset | " + " | ".join(KEYS) + " |")
-    print("|---|---|" + "---|" * len(KEYS))
+    print("| comparison | subset | " + " | ".join(keys) + " |")
+    print("|---|---|" + "---|" * len(keys))
     pairs = []
     for variant in sorted({v for v, _ in runs if v != "E1"}):
         pairs += [(f"{variant} clean-trained: observed - clean inputs",
@@ -106,7 +112,7 @@ def main() -> None:
     for label, left, right in pairs:
         for sub in SUBSETS:
             out = []
-            for k in KEYS:
+            for k in keys:
                 lv = dict(cells.get((*left, f"{sub}/{k}"), []))
                 rv = dict(cells.get((*right, f"{sub}/{k}"), []))
                 common = sorted(set(lv) & set(rv))
@@ -118,12 +124,12 @@ def main() -> None:
             print(f"| {label} | {sub} | " + " | ".join(out) + " |")
     # wind modes: the clean-trained E5 runs fed an estimated wind or none (cross-mode)
     print("\nE5 clean-trained, wind modes (paired against its own true-wind evaluation):\n")
-    print("| wind | subset | seeds | " + " | ".join(KEYS) + " |")
-    print("|---|---|---|" + "---|" * len(KEYS))
+    print("| wind | subset | seeds | " + " | ".join(keys) + " |")
+    print("|---|---|---|" + "---|" * len(keys))
     for wind in ("estimated", "withheld"):
         for sub in ("test", "ood_wind"):
             out, n = [], 0
-            for k in KEYS:
+            for k in keys:
                 diffs = []
                 for seed, run in runs.get(("E5", "clean"), {}).items():
                     own = metrics(run, "clean", "clean")
