@@ -115,34 +115,31 @@ def start_batches(starts: Sequence[Start], batch: int) -> list[list[int]]:
 
 
 def start_inputs(episodes: Sequence[Episode], starts: Sequence[Start], history: int,
-                 device: torch.device,
-                 given: Sequence[tuple[np.ndarray, np.ndarray]] | None = None
+                 device: torch.device, given: Sequence[tuple[np.ndarray, np.ndarray]]
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, np.ndarray]:
     """Warm starts, the record of controls and wind, and the true states of equal-step starts.
 
-    `given`: each episode's (states, wind) as the network reads them (`episode_inputs`);
-    None: the clean states and the true wind. The true states are the clean record either way.
+    `given`: each episode's (states, wind) as the network reads them (`episodes_given`); the
+    true states are the clean record whatever the network reads.
     """
     n = starts[0].steps
     def cut(arrays: Sequence[np.ndarray], a: int, b: int) -> np.ndarray:
         return np.stack([arrays[s.episode][s.index + a:s.index + b] for s in starts])
-    clean = [e.states for e in episodes]
-    states = clean if given is None else [g[0] for g in given]
-    wind = [e.wind for e in episodes] if given is None else [g[1] for g in given]
     t = lambda x: torch.from_numpy(x).float().to(device)  # noqa: E731
-    return (t(cut(states, -history, 0)), t(cut([e.controls for e in episodes], -history, n - 1)),
-            t(cut(wind, -history, n - 1)), cut(clean, 0, n).astype(np.float64))
+    return (t(cut([g[0] for g in given], -history, 0)),
+            t(cut([e.controls for e in episodes], -history, n - 1)),
+            t(cut([g[1] for g in given], -history, n - 1)),
+            cut([e.states for e in episodes], 0, n).astype(np.float64))
 
 
 def episodes_given(episodes: Sequence[Episode], inputs: InputModes | None, seed: int
-                   ) -> list[tuple[np.ndarray, np.ndarray]] | None:
-    """Each episode's (states, wind) in `inputs` for `start_inputs`; None in the clean default.
+                   ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each episode's (states, wind) in `inputs` (None: clean states, true wind).
 
-    `seed`: the dataset's (its manifest's), for the estimated wind.
+    `ustar.data.inputs.episode_inputs` per episode; `seed`: the dataset's (its manifest's),
+    for the estimated wind. In the clean default these are the episode's own arrays.
     """
-    if inputs is None or inputs.default:
-        return None
-    return [episode_inputs(e, inputs, seed) for e in episodes]
+    return [episode_inputs(e, inputs or InputModes(), seed) for e in episodes]
 
 
 def cut_diverged(pred: np.ndarray, truth: np.ndarray, limits: Mapping[str, float]) -> np.ndarray:
